@@ -32,6 +32,13 @@ Reward
     default: the mode the controller exists for, and the one DMD of a ringdown sees reliably)
     or over the nine electromechanical modes (``"electromechanical"``), each paired with the
     closed-loop eigenvalue nearest to it (minimum-cost assignment).
+    ``reward="p_index"`` (an addition of this project, not the paper's) rewards the
+    time-domain performance instead: ``r_t = -P(t_{k+1}) / p_scale``, ``P`` of eq. (23) on the
+    next measurement (:func:`toolbox.metrics.p_index`), so that the return is the cumulative
+    ``P`` the evaluator reports, up to the scale. The paper's ``-J(K(t))`` depends on the gain
+    only, not on the state (with exact eigenvalues its best policy is one constant gain, the
+    oracle of :mod:`baselines.oracle`), and that oracle's gain raises the cumulative ``P``
+    above PSS only; ``"p_index"`` asks the agent for what the evaluation measures.
     When the closed loop is unstable the reward is ``-unstable_penalty`` (``-300``, §III-B) and
     the episode ends (``terminated``); it ends unstable too when a relative rotor angle leaves
     ``+-pi`` rad or the state is not finite. After ``max_steps`` steps (500, 10 s) it is
@@ -87,6 +94,7 @@ from toolbox.controllers import PAPER_ACTUATED
 from toolbox.dynamics import build_model
 from toolbox.linear import ANGLE_LIMIT_RAD, LinearPlant
 from toolbox.linearize import LinearModel, linearize
+from toolbox.metrics import p_index
 from toolbox.modal import mode_table
 from toolbox.objective import JForm, electromechanical_eigenvalues
 from toolbox.pss import tuned_pss
@@ -102,6 +110,7 @@ __all__ = [
     "GainScaling",
     "ModeSet",
     "NewEnglandEnv",
+    "RewardKind",
     "StepOutcome",
     "advance",
     "build_system",
@@ -121,6 +130,7 @@ NOISE_STREAM = 1
 
 EigenSource = Literal["dmd", "exact"]
 ModeSet = Literal["interarea", "electromechanical"]
+RewardKind = Literal["j", "p_index"]
 
 
 class EnvConfigError(ValueError):
@@ -169,6 +179,12 @@ class EnvConfig:
         Weights of ``J`` (real-part and imaginary-part terms).
     normalize_j : bool
         Divide ``J`` by its open-loop value ``J_0``.
+    reward : {"j", "p_index"}
+        ``"j"`` (the paper's ``-J(K(t))``) or ``"p_index"`` (``-P(t_{k+1}) / p_scale``, eq. (23)
+        on the next measurement; an addition of this project, module docstring).
+    p_scale : float
+        Divisor of ``P`` in the ``"p_index"`` reward (0.015: about the stationary ``P`` of
+        PSS-only control under the ``sigma = 0.01`` noise, so that it earns about ``-1`` per step).
     unstable_penalty : float
         ``-reward`` of an unstable step (300).
     stability_tol_per_s : float
@@ -197,6 +213,8 @@ class EnvConfig:
     alpha: float = 1.0
     beta: float = 1.0
     normalize_j: bool = True
+    reward: RewardKind = "j"
+    p_scale: float = 0.015
     unstable_penalty: float = 300.0
     stability_tol_per_s: float = 1e-6
     dmd_window: int = 100
@@ -209,7 +227,14 @@ class EnvConfig:
         if not acts or len(set(acts)) != len(acts):
             raise EnvConfigError(f"actuated: expected distinct generators, got {acts}")
         object.__setattr__(self, "actuated", tuple(int(a) for a in acts))
-        for name in ("dt_s", "angle_scale_rad", "speed_scale_pu", "k_max", "unstable_penalty"):
+        for name in (
+            "dt_s",
+            "angle_scale_rad",
+            "speed_scale_pu",
+            "k_max",
+            "unstable_penalty",
+            "p_scale",
+        ):
             _positive(name, getattr(self, name))
         for name in ("noise_sigma", "alpha", "beta", "stability_tol_per_s"):
             value = getattr(self, name)
@@ -231,6 +256,8 @@ class EnvConfig:
             raise EnvConfigError(
                 f"modes: expected 'interarea' or 'electromechanical', got {self.modes!r}"
             )
+        if self.reward not in ("j", "p_index"):
+            raise EnvConfigError(f"reward: expected 'j' or 'p_index', got {self.reward!r}")
         if self.j_form not in ("intended", "as_printed"):
             raise EnvConfigError(
                 f"j_form: expected 'intended' or 'as_printed', got {self.j_form!r}"
@@ -611,7 +638,12 @@ def advance(
     j = np.array(
         [np.nan if terminated[i] else _j_or_open(system, eigs[i]) for i in range(len(obs))]
     )
-    reward = np.where(terminated, -cfg.unstable_penalty, -j / system.j_norm)
+    if cfg.reward == "p_index":
+        p_next = p_index(np.where(diverged[:, None], 0.0, y_next), n_mac=system.n_mac)
+        shaped = -p_next / cfg.p_scale
+    else:
+        shaped = -j / system.j_norm
+    reward = np.where(terminated, -cfg.unstable_penalty, shaped)
     steps = state.steps + 1
     truncated = (steps >= cfg.max_steps) & ~terminated
     new_state = BatchState(x, window, filled, over, steps)

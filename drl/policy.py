@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -25,9 +26,29 @@ from drl.env import GainScaling
 from drl.train import TrainConfig, load_checkpoint
 from toolbox.controllers import PolicyGain
 
-__all__ = ["ActorGain", "load_policy"]
+__all__ = ["SHIPPED_AGENT", "ActorGain", "load_policy", "shipped_agent_path"]
 
 FloatArray = NDArray[np.float64]
+
+#: The trained ``paper``-preset agent shipped with the package (made by ``iao train``; its
+#: ``config.json``, ``learning_curve.csv`` and ``checkpoint.pt`` sit in this folder).
+SHIPPED_AGENT = Path(__file__).parent / "agents" / "paper-seed0"
+
+
+def shipped_agent_path() -> Path:
+    """The folder of the shipped agent (:data:`SHIPPED_AGENT`).
+
+    Raises
+    ------
+    FileNotFoundError
+        If the package was installed without it.
+    """
+    if not (SHIPPED_AGENT / "checkpoint.pt").is_file():
+        raise FileNotFoundError(
+            f"agent: the shipped checkpoint {os.fspath(SHIPPED_AGENT / 'checkpoint.pt')!r} is "
+            "missing (reinstall the package, or pass a training folder of 'iao train')"
+        )
+    return SHIPPED_AGENT
 
 
 @dataclass(frozen=True)

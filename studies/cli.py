@@ -18,6 +18,7 @@ import pandas as pd
 from baselines.lqr import DesignConfig, H2Problem, design_plant, h2_problem, lqr_design
 from baselines.oracle import oracle_design
 from baselines.sparse_lqr import SparseConfig, SparseDesign, sparse_lqr, sparse_lqr_path
+from studies.common import StudyError
 from toolbox.case import (
     Case,
     CaseDataError,
@@ -440,9 +441,11 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, _Handler]]:
     p.add_argument("--out", required=True, help="output gain file (.npz)")
     handlers["design"] = _cmd_design
 
+    from studies.study_cli import add_study_parsers
     from studies.train_cli import add_train_parser
 
     add_train_parser(sub, handlers)
+    add_study_parsers(sub, handlers)
     return parser, handlers
 
 
@@ -453,6 +456,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return handlers[args.command](args)
     except (
+        StudyError,
         CaseDataError,
         ControllerError,
         ModelError,

@@ -40,12 +40,19 @@ def test_ringdown_states(rel: LinearModel) -> None:
     assert x.shape == (20, rel.n_states)
     angles = x @ rel.C[:9].T
     peak = np.abs(angles).max(axis=1)
-    assert np.all((peak >= 0.05 - 1e-12) & (peak <= 0.15 + 1e-12))
+    assert np.all(peak <= 0.15 + 1e-12)
+    # the modal amplitude (phase-free) of the largest swing lies in 0.05..0.15 rad, so the
+    # energy does not depend on the phase: the states of one amplitude share one norm
+    table = mode_table(rel)
+    v = table.decomposition.right[:, int(table.interarea()["mode"])]
+    ang_v = rel.C[:9] @ v
+    amp = np.abs(ang_v).max()
+    c_rel = x @ np.linalg.pinv(np.column_stack([v.real, -v.imag])).T  # x = Re(c v), c = a + jb
+    modal = np.hypot(c_rel[:, 0], c_rel[:, 1]) * amp
+    assert np.all((modal >= 0.05 - 1e-9) & (modal <= 0.15 + 1e-9))
     assert np.array_equal(x, ringdown_states(rel, count=20, seed=3))
     assert not np.array_equal(x, ringdown_states(rel, count=20, seed=4))
     # the state lies in the inter-area eigenspace: A x stays in span(Re v, Im v)
-    table = mode_table(rel)
-    v = table.decomposition.right[:, int(table.interarea()["mode"])]
     basis = np.column_stack([v.real, v.imag])
     coef, res, *_ = np.linalg.lstsq(basis, x[0], rcond=None)
     assert np.linalg.norm(basis @ coef - x[0]) < 1e-10 * np.linalg.norm(x[0])

@@ -67,8 +67,8 @@ def test_reset_seed_determinism() -> None:
     assert runs[0][2] == runs[1][2]
     other, _ = env.reset(seed=12)
     assert not np.allclose(other, runs[0][0])
-    # the first observation is the ringdown state: largest relative angle 0.05..0.15 rad
-    assert 0.5 <= np.abs(runs[0][0][:9]).max() <= 1.5
+    # the first observation is the ringdown state: relative angles at most 0.15 rad (scaled 1.5)
+    assert 0.0 < np.abs(runs[0][0][:9]).max() <= 1.5 + 1e-6
 
 
 def test_open_loop_reward_is_minus_one_and_j0_is_interarea_im_squared() -> None:
@@ -223,6 +223,8 @@ def test_vec_env_errors() -> None:
         ({"actuated": (4, 4)}, "actuated"),
         ({"max_steps": 0}, "max_steps"),
         ({"noise_sigma": -1.0}, "noise_sigma"),
+        ({"reward": "energy"}, "reward: expected 'j' or 'p_index'"),
+        ({"p_scale": 0.0}, "p_scale"),
     ],
 )
 def test_config_errors_name_the_field(changes: dict[str, object], match: str) -> None:
@@ -260,3 +262,26 @@ def test_stable_baselines3_ddpg_runs_unchanged() -> None:
     assert model.num_timesteps == 200
     action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
     assert action.shape == (76,) and np.all(np.abs(action) <= 1.0)
+
+
+def test_p_index_reward_is_minus_p_of_the_next_measurement() -> None:
+    from toolbox.metrics import p_index
+
+    cfg = EnvConfig(eigen_source="exact", reward="p_index", noise_sigma=0.0)
+    system = build_system(cfg)
+    env = NewEnglandEnv(cfg)
+    env.reset(seed=4)
+    x = system.initial_state(4)
+    action = np.zeros(76, dtype=np.float32)
+    for _ in range(3):
+        _, reward, terminated, _, _ = env.step(action)
+        x = system.plant.a_d @ x
+        want = -float(p_index(system.plant.c @ x, n_mac=10)) / cfg.p_scale
+        assert reward == pytest.approx(want, rel=1e-9)
+        assert not terminated
+    # the penalty still ends an unstable episode
+    bad = EnvConfig(eigen_source="exact", reward="p_index", k_max=1.0)
+    env = NewEnglandEnv(bad)
+    env.reset(seed=0)
+    _, reward, terminated, _, _ = env.step(np.ones(76, dtype=np.float32))
+    assert terminated and reward == -bad.unstable_penalty

@@ -236,9 +236,12 @@ def ringdown_states(
 ) -> FloatArray:
     """Initial deviations along the inter-area eigenvector with random amplitude and phase.
 
-    ``x = a Re(e^{j phi} v) / max|theta_rel(v)|``: the largest relative rotor angle of the
-    initial state is ``a``, drawn uniformly from ``amplitude_rad``; ``phi`` uniform in
-    ``[0, 2 pi)``. Seeded: the same seed gives the same states.
+    ``x = a Re(e^{j phi} v) / max_i |theta_rel,i(v)|`` (complex moduli): the swing starts with
+    amplitude ``a`` (drawn uniformly from ``amplitude_rad``) on the relative rotor angle that
+    swings most, at phase ``phi`` (uniform in ``[0, 2 pi)``) of the cycle, so that every
+    initial state carries the same modal energy for the same ``a`` whatever its phase (the
+    largest instantaneous relative angle is at most ``a``). Seeded: the same seed gives the
+    same states.
 
     Returns
     -------
@@ -254,8 +257,8 @@ def ringdown_states(
     amp = rng.uniform(*amplitude_rad, size=count)
     phase = rng.uniform(0.0, 2 * np.pi, size=count)
     shapes = np.real(np.exp(1j * phase)[:, None] * v[None, :])
-    scale = np.abs(shapes @ lin.C[:n_ang].T).max(axis=1)
-    return np.asarray(amp[:, None] * shapes / scale[:, None], dtype=np.float64)
+    scale = np.abs(lin.C[:n_ang] @ v).max()
+    return np.asarray(amp[:, None] * shapes / scale, dtype=np.float64)
 
 
 def _name(controller: Controller | None) -> str:

@@ -1,0 +1,71 @@
+"""The studies by name, and the one call that runs and writes one (``iao study NAME``).
+
+:data:`STUDIES` maps each ``iao study`` name to its module, in the report's order; a module
+follows the contract of :mod:`studies.common` (``NAME``, ``TITLE``, a frozen config with
+``quick()``, ``run(context) -> StudyResult``). Modules are imported when a study runs, so that
+``iao --help`` stays fast and one study's dependencies do not load for another.
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+from dataclasses import replace
+from types import ModuleType
+
+from studies.common import StudyContext, StudyError, StudyResult, write_result
+
+__all__ = ["STUDIES", "run_study", "study_module"]
+
+#: ``iao study`` names and their modules, in the order of the report (the paper's order of
+#: figures where it has one).
+STUDIES: dict[str, str] = {
+    "modes": "studies.modes",
+    "dmd-accuracy": "studies.dmd_accuracy",
+    "learning-curve": "studies.learning_curve",
+    "scs-threshold": "studies.scs_threshold",
+    "linear-response": "studies.linear_response",
+    "nonlinear-transfer": "studies.nonlinear_transfer",
+    "delay-robustness": "studies.delay_robustness",
+    "comparison": "studies.comparison",
+    "sparsity": "studies.sparsity",
+}
+
+
+def study_module(name: str) -> ModuleType:
+    """The module of study ``name``.
+
+    Raises
+    ------
+    StudyError
+        For an unknown name (the message lists the known ones).
+    """
+    if name not in STUDIES:
+        raise StudyError(f"study: expected one of {', '.join(STUDIES)}, got {name!r}")
+    module = importlib.import_module(STUDIES[name])
+    if getattr(module, "NAME", None) != name:
+        raise StudyError(f"study: module {STUDIES[name]} declares NAME {module.NAME!r}")
+    return module
+
+
+def run_study(name: str, context: StudyContext) -> StudyResult:
+    """Run study ``name`` and write its files into ``context.out_dir / name``.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`STUDIES`.
+    context : StudyContext
+        Output folder, budget, agent, executor, seed.
+
+    Returns
+    -------
+    StudyResult
+        With ``wall_s`` measured here (the study's own run and its writing).
+    """
+    module = study_module(name)
+    start = time.perf_counter()
+    result: StudyResult = module.run(context)
+    result = replace(result, wall_s=time.perf_counter() - start)
+    write_result(result, context.folder(name))
+    return result

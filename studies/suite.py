@@ -1,0 +1,202 @@
+"""The plant and the controllers every comparison study evaluates (designed once per process).
+
+:func:`plant` builds the New England model with the shipped tuned PSS, nonlinear and linear
+(relative angles, generator 10 the reference): the plant of every study.
+
+:func:`controller_suite` designs the wide-area controllers on it, all acting on the paper's
+generators 4–7 (:data:`toolbox.controllers.PAPER_ACTUATED`) so that they compete on equal
+actuators:
+
+========================  ==========  =========================================================
+name                      kind        design
+========================  ==========  =========================================================
+``PSS only``              ``none``    no wide-area control (the local PSS alone)
+``LQR (full state)``      ``state``   :func:`baselines.lqr.lqr_design`, ``u = -K x``: the
+                                      centralized optimum, not PMU-implementable (linear plant
+                                      only, :func:`baselines.lqr.simulate_state_feedback`)
+``H2 PMU feedback``       ``static``  H2-optimal static output feedback on the PMU measurement
+                                      (:func:`baselines.sparse_lqr.sparse_lqr` at gamma = 0)
+``sparse H2``             ``static``  the fewest-links design of the sparsity-promoting path
+                                      within ``max_loss_pct`` of the PMU optimum
+``J(K) oracle``           ``static``  :func:`baselines.oracle.oracle_design` (balanced J)
+``DDPG``                  ``agent``   the trained actor, ``K(t) = mu(y(t))``
+``DDPG + SCS``            ``agent``   the same inside the SCS, eq. (22), threshold ``r_hat``
+========================  ==========  =========================================================
+
+Designs are cached per process (:func:`functools.lru_cache`): a report designs each once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from baselines.lqr import DesignConfig, H2Problem, design_plant, h2_problem, lqr_design
+from baselines.oracle import oracle_design
+from baselines.sparse_lqr import SparseConfig, sparse_lqr, sparse_lqr_path
+from toolbox.case import load_case
+from toolbox.controllers import PAPER_ACTUATED, Controller, StaticGain, SwitchingControl
+from toolbox.dynamics import PowerSystemModel, build_model
+from toolbox.linearize import LinearModel, linearize
+from toolbox.pss import tuned_pss
+
+__all__ = [
+    "PAPER_SCS_THRESHOLD",
+    "ControllerKind",
+    "Plant",
+    "SuiteEntry",
+    "controller_suite",
+    "plant",
+]
+
+ControllerKind = Literal["none", "state", "static", "agent"]
+#: The paper's SCS threshold r_hat (§IV-B, Fig. 4).
+PAPER_SCS_THRESHOLD = 0.06
+
+
+@dataclass(frozen=True)
+class Plant:
+    """The study plant.
+
+    Attributes
+    ----------
+    case_name : str
+        Packaged case.
+    model : PowerSystemModel
+        Nonlinear model with the tuned PSS.
+    lin : LinearModel
+        Its linearization, angles relative to generator 10.
+    """
+
+    case_name: str
+    model: PowerSystemModel
+    lin: LinearModel
+
+
+@lru_cache(maxsize=2)
+def plant(case_name: str = "new-england") -> Plant:
+    """The nonlinear and linear New England plant with the tuned PSS (cached)."""
+    model = build_model(load_case(case_name), pss=tuned_pss(case_name))
+    return Plant(case_name, model, linearize(model, relative_angles=True))
+
+
+@dataclass(frozen=True)
+class SuiteEntry:
+    """One controller of the suite.
+
+    Attributes
+    ----------
+    name : str
+        Label in every table and legend.
+    kind : {"none", "state", "static", "agent"}
+        How it is evaluated: ``"state"`` needs the full state (linear plant only).
+    controller : Controller or None
+        For the evaluator (``None``: PSS only, and for ``"state"``).
+    state_gain : ndarray or None
+        ``"state"``: the full-state gain ``K`` (``u = -K x``).
+    actuated : tuple of int
+        Actuated generators.
+    h2_cost : float or None
+        H2 cost of the static designs (``design_plant``'s objective), for the tables.
+    """
+
+    name: str
+    kind: ControllerKind
+    controller: Controller | None
+    state_gain: NDArray[np.float64] | None = None
+    actuated: tuple[int, ...] = PAPER_ACTUATED
+    h2_cost: float | None = None
+
+    @property
+    def static_gain(self) -> StaticGain | None:
+        """The constant gain of a ``"static"`` entry (for spectra), else ``None``."""
+        return self.controller if isinstance(self.controller, StaticGain) else None
+
+
+@lru_cache(maxsize=4)
+def _pmu_problem(case_name: str, actuated: tuple[int, ...]) -> H2Problem:
+    lin = plant(case_name).lin
+    return h2_problem(design_plant(lin, config=DesignConfig()), actuated=actuated, feedback="pmu")
+
+
+@lru_cache(maxsize=8)
+def _static_designs(
+    case_name: str, actuated: tuple[int, ...], quick: bool, max_loss_pct: float
+) -> tuple[SuiteEntry, ...]:
+    lin = plant(case_name).lin
+    dplant = design_plant(lin, config=DesignConfig())
+    lqr = lqr_design(dplant, actuated=actuated)
+    problem = _pmu_problem(case_name, actuated)
+    h2 = sparse_lqr(problem, 0.0)
+    if quick:
+        sparse = sparse_lqr(problem, 2.72, config=SparseConfig())
+    else:
+        path = sparse_lqr_path(problem, count=12, config=SparseConfig())
+        limit = h2.cost * (1.0 + max_loss_pct / 100.0)
+        ok = [d for d in path.designs if d.cost <= limit] or [h2]
+        sparse = min(ok, key=lambda d: (d.links, d.cost))
+    oracle = oracle_design(problem)
+    return (
+        SuiteEntry("LQR (full state)", "state", None, state_gain=np.asarray(lqr.K),
+                   actuated=tuple(actuated), h2_cost=float(lqr.cost)),
+        SuiteEntry("H2 PMU feedback", "static",
+                   StaticGain(h2.K, actuated=problem.actuated, name="H2 PMU feedback"),
+                   actuated=problem.actuated, h2_cost=float(h2.cost)),
+        SuiteEntry("sparse H2", "static",
+                   StaticGain(sparse.K, actuated=problem.actuated, name="sparse H2"),
+                   actuated=problem.actuated, h2_cost=float(sparse.cost)),
+        SuiteEntry("J(K) oracle", "static",
+                   StaticGain(oracle.K, actuated=problem.actuated, name="J(K) oracle"),
+                   actuated=problem.actuated, h2_cost=float(oracle.h2_cost)),
+    )  # fmt: skip
+
+
+def controller_suite(
+    *,
+    quick: bool = False,
+    agent: Path | None = None,
+    case_name: str = "new-england",
+    actuated: tuple[int, ...] = PAPER_ACTUATED,
+    scs_threshold: float = PAPER_SCS_THRESHOLD,
+    max_loss_pct: float = 5.0,
+    include_agent: bool = True,
+) -> tuple[SuiteEntry, ...]:
+    """Every controller of the comparison (module table), in table order.
+
+    Parameters
+    ----------
+    quick : bool
+        One sparse design at a fixed gamma instead of the 12-gamma path (seconds, for tests).
+    agent : Path, optional
+        Training folder or checkpoint of the agent (default: the shipped one).
+    case_name : str
+        Packaged case.
+    actuated : tuple of int
+        Generators of the static designs (the agent's come from its training config).
+    scs_threshold : float
+        ``r_hat`` of the ``DDPG + SCS`` entry.
+    max_loss_pct : float
+        Largest H2 loss of the sparse design against the PMU optimum (%).
+    include_agent : bool
+        Add the two DDPG entries.
+
+    Returns
+    -------
+    tuple of SuiteEntry
+    """
+    entries = [SuiteEntry("PSS only", "none", None, actuated=tuple(actuated))]
+    entries.extend(_static_designs(case_name, tuple(actuated), quick, float(max_loss_pct)))
+    if include_agent:
+        from drl.policy import load_policy, shipped_agent_path
+
+        path = Path(agent) if agent is not None else shipped_agent_path()
+        policy = load_policy(path, name="DDPG")
+        scs = SwitchingControl(policy, threshold=scs_threshold)
+        entries.append(SuiteEntry("DDPG", "agent", policy, actuated=policy.actuated))
+        entries.append(SuiteEntry("DDPG + SCS", "agent", scs, actuated=policy.actuated))
+    return tuple(entries)
