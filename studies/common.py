@@ -16,7 +16,8 @@ Sweeps (thresholds x initial states, delays x controllers, seeds) go through
 :func:`parallel_map`, which runs a picklable function over a list of tasks on local processes
 (default), in this process (``"serial"``), or on a Dask cluster (``"dask"``: a
 ``distributed.LocalCluster`` when no scheduler address is given). Results come back in task
-order, and every task carries its own seed, so the three give identical results.
+order, every task carries its own seed and runs with one BLAS thread
+(:func:`one_blas_thread`), so the three give identical results.
 
 Every file is written atomically (a temporary file in the same folder, then ``os.replace``):
 an interrupted report never leaves a half-written table behind.
@@ -46,6 +47,7 @@ __all__ = [
     "Verdict",
     "atomic_write_text",
     "finite_frame",
+    "one_blas_thread",
     "parallel_map",
     "write_json",
     "write_result",
@@ -96,6 +98,29 @@ class Executor:
             raise StudyError(f"address: only the 'dask' executor takes one, got {self.address!r}")
 
 
+def one_blas_thread() -> Any:
+    """A context manager that limits BLAS (and OpenMP) to one thread for the enclosed work.
+
+    The studies' linear algebra is on small matrices (at most 94 x 94), where a multithreaded
+    BLAS is slower, much slower on a loaded machine, and its reduction order changes the last
+    digits of a result; every task of :func:`parallel_map` runs inside it.
+    """
+    from threadpoolctl import threadpool_limits  # type: ignore[import-untyped]
+
+    return threadpool_limits(limits=1)
+
+
+@dataclass(frozen=True)
+class _OneThread:
+    """``fn`` run inside :func:`one_blas_thread` (picklable when ``fn`` is)."""
+
+    fn: Callable[[Any], Any]
+
+    def __call__(self, task: Any) -> Any:
+        with one_blas_thread():
+            return self.fn(task)
+
+
 def parallel_map(fn: Callable[[T], R], tasks: Sequence[T], *, executor: Executor) -> list[R]:
     """``[fn(t) for t in tasks]``, on the executor; results in task order.
 
@@ -120,14 +145,15 @@ def parallel_map(fn: Callable[[T], R], tasks: Sequence[T], *, executor: Executor
     [1, 2, 3]
     """
     items = list(tasks)
+    job = _OneThread(fn)
     if executor.kind == "serial" or len(items) <= 1:
-        return [fn(t) for t in items]
+        return [job(t) for t in items]
     if executor.kind == "process":
         workers = min(executor.workers, len(items))
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            return list(pool.map(fn, items))
-    return _dask_map(fn, items, executor)
+            return list(pool.map(job, items))
+    return _dask_map(job, items, executor)
 
 
 def _dask_map(fn: Callable[[T], R], items: list[T], executor: Executor) -> list[R]:
