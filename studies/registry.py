@@ -11,11 +11,17 @@ from __future__ import annotations
 import importlib
 import time
 from dataclasses import replace
+from pathlib import Path
 from types import ModuleType
 
 from studies.common import StudyContext, StudyError, StudyResult, write_result
+from studies.suite import use_design_cache
 
-__all__ = ["STUDIES", "run_study", "study_module"]
+__all__ = ["DESIGN_CACHE_DIR", "STUDIES", "run_study", "study_module"]
+
+#: Folder of the report that keeps the controller designs between studies and runs
+#: (:func:`studies.suite.use_design_cache`).
+DESIGN_CACHE_DIR = ".cache"
 
 #: ``iao study`` names and their modules, in the order of the report (the paper's order of
 #: figures where it has one).
@@ -51,6 +57,8 @@ def study_module(name: str) -> ModuleType:
 def run_study(name: str, context: StudyContext) -> StudyResult:
     """Run study ``name`` and write its files into ``context.out_dir / name``.
 
+    The controller designs are cached in ``context.out_dir / .cache``.
+
     Parameters
     ----------
     name : str
@@ -64,6 +72,7 @@ def run_study(name: str, context: StudyContext) -> StudyResult:
         With ``wall_s`` measured here (the study's own run and its writing).
     """
     module = study_module(name)
+    use_design_cache(Path(context.out_dir) / DESIGN_CACHE_DIR)
     start = time.perf_counter()
     result: StudyResult = module.run(context)
     result = replace(result, wall_s=time.perf_counter() - start)

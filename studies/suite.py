@@ -28,10 +28,13 @@ Designs are cached per process (:func:`functools.lru_cache`): a report designs e
 
 from __future__ import annotations
 
+import hashlib
+import os
+import tempfile
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -52,6 +55,7 @@ __all__ = [
     "SuiteEntry",
     "controller_suite",
     "plant",
+    "use_design_cache",
 ]
 
 ControllerKind = Literal["none", "state", "static", "agent"]
@@ -124,8 +128,85 @@ def _pmu_problem(case_name: str, actuated: tuple[int, ...]) -> H2Problem:
     return h2_problem(design_plant(lin, config=DesignConfig()), actuated=actuated, feedback="pmu")
 
 
+_DESIGN_CACHE: list[Path] = []
+_CACHE_VERSION = 1
+
+
+def use_design_cache(folder: str | os.PathLike[str] | None) -> None:
+    """Keep the static designs in ``folder`` (``None``: in memory only).
+
+    The designs (the sparse path above all) take tens of seconds; with a cache folder a
+    design is made once and read back by later studies, processes and runs. Each file is
+    keyed by a hash of the plant's matrices and the design settings, so a changed model or
+    setting never reads a stale design.
+    """
+    _DESIGN_CACHE.clear()
+    if folder is not None:
+        path = Path(folder)
+        path.mkdir(parents=True, exist_ok=True)
+        _DESIGN_CACHE.append(path)
+
+
+def _cache_file(case_name: str, actuated: tuple[int, ...], quick: bool, loss: float) -> Path | None:
+    if not _DESIGN_CACHE:
+        return None
+    lin = plant(case_name).lin
+    h = hashlib.sha256()
+    for arr in (lin.A, lin.B_vref, lin.B_pm, lin.C):
+        h.update(np.ascontiguousarray(arr).tobytes())
+    h.update(repr((_CACHE_VERSION, case_name, actuated, quick, loss)).encode())
+    return _DESIGN_CACHE[0] / f"designs-{h.hexdigest()[:16]}.npz"
+
+
+def _entries_from_arrays(
+    data: dict[str, NDArray[np.float64]], acts: tuple[int, ...]
+) -> tuple[SuiteEntry, ...]:
+    def gain(name: str) -> StaticGain:
+        return StaticGain(data[name], actuated=acts, name=name)
+
+    cost = data["costs"]
+    return (
+        SuiteEntry("LQR (full state)", "state", None, state_gain=data["LQR (full state)"],
+                   actuated=acts, h2_cost=float(cost[0])),
+        SuiteEntry("H2 PMU feedback", "static", gain("H2 PMU feedback"), actuated=acts,
+                   h2_cost=float(cost[1])),
+        SuiteEntry("sparse H2", "static", gain("sparse H2"), actuated=acts,
+                   h2_cost=float(cost[2])),
+        SuiteEntry("J(K) oracle", "static", gain("J(K) oracle"), actuated=acts,
+                   h2_cost=float(cost[3])),
+    )  # fmt: skip
+
+
 @lru_cache(maxsize=8)
 def _static_designs(
+    case_name: str, actuated: tuple[int, ...], quick: bool, max_loss_pct: float
+) -> tuple[SuiteEntry, ...]:
+    cache = _cache_file(case_name, actuated, quick, max_loss_pct)
+    if cache is not None and cache.is_file():
+        with np.load(cache) as npz:
+            data = {k: npz[k] for k in npz.files}
+        return _entries_from_arrays(data, tuple(int(a) for a in data["actuated"]))
+    entries = _design(case_name, actuated, quick, max_loss_pct)
+    if cache is not None:
+        arrays: dict[str, Any] = {
+            "actuated": np.asarray(entries[1].actuated),
+            "costs": np.array([e.h2_cost for e in entries]),
+        }
+        for e in entries:
+            static = e.static_gain
+            arrays[e.name] = e.state_gain if static is None else static.K
+        fd, tmp = tempfile.mkstemp(dir=cache.parent, suffix=".npz")
+        os.close(fd)
+        try:
+            np.savez(tmp, **arrays)
+            os.replace(tmp, cache)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    return entries
+
+
+def _design(
     case_name: str, actuated: tuple[int, ...], quick: bool, max_loss_pct: float
 ) -> tuple[SuiteEntry, ...]:
     lin = plant(case_name).lin
