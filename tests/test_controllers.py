@@ -9,6 +9,7 @@ from toolbox.controllers import (
     PAPER_ACTUATED,
     Controller,
     ControllerError,
+    OutputLimit,
     PolicyGain,
     StaticGain,
     SwitchingControl,
@@ -95,3 +96,21 @@ def test_gain_file_round_trip(tmp_path) -> None:  # type: ignore[no-untyped-def]
     np.savez(tmp_path / "bad.npz", K=np.zeros((4, 19)))
     with pytest.raises(ControllerError, match=r"lacks \['actuated'\]"):
         load_static_gain(tmp_path / "bad.npz")
+
+
+def test_output_limit_clips_every_channel() -> None:
+    K = np.zeros((4, 19))
+    K[:, 9] = [10.0, -10.0, 0.001, 0.0]
+    inner = StaticGain(K, name="k")
+    lim = OutputLimit(inner, 0.05)
+    y = np.zeros((3, 19))
+    y[:, 9] = [0.1, 0.001, -1.0]
+    act = lim(0.0, y)
+    raw = inner(0.0, y)
+    np.testing.assert_array_equal(act.u_pu, np.clip(raw.u_pu, -0.05, 0.05))
+    assert np.abs(act.u_pu).max() == 0.05 and act.u_pu[1, 2] == raw.u_pu[1, 2]
+    assert lim.actuated == PAPER_ACTUATED and lim.name == "k"
+    np.testing.assert_array_equal(act.gain, raw.gain)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ControllerError, match="u_max_pu: expected a finite value > 0"):
+            OutputLimit(inner, bad)

@@ -17,6 +17,10 @@ relative_angles=True)`` gives exactly this ``C``).
 * :class:`SwitchingControl` — the paper's SCS, eq. (22): the inner controller acts while
   ``P(t) > threshold`` (eq. (23), from the measurement it sees) and is off (``u_wac = 0``)
   otherwise.
+* :class:`OutputLimit` — the inner controller's signal clipped to ``+-u_max_pu`` on every
+  channel, as a real damping controller's output is (the paper sets no limit; without one, a
+  static gain that feeds back rotor angles answers the new post-fault angles of a line trip
+  with an unbounded exciter signal).
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ __all__ = [
     "ControlAction",
     "Controller",
     "ControllerError",
+    "OutputLimit",
     "PolicyGain",
     "StaticGain",
     "SwitchingControl",
@@ -238,6 +243,42 @@ class SwitchingControl:
         on = p_index(yy, n_mac=self.n_mac, weights=self.weights) > self.threshold
         u = np.where(on[..., None], act.u_pu, 0.0)
         return ControlAction(u_pu=u, wac_on=np.asarray(on), gain=act.gain)
+
+
+@dataclass(frozen=True)
+class OutputLimit:
+    """``u_wac`` of the inner controller clipped to ``[-u_max_pu, u_max_pu]`` per channel.
+
+    Attributes
+    ----------
+    inner : Controller
+        The wide-area controller whose output is limited.
+    u_max_pu : float
+        The limit (pu of exciter reference), ``> 0``.
+    """
+
+    inner: Controller
+    u_max_pu: float
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.u_max_pu) and self.u_max_pu > 0):
+            raise ControllerError(f"u_max_pu: expected a finite value > 0, got {self.u_max_pu}")
+
+    @property
+    def actuated(self) -> tuple[int, ...]:
+        """The inner controller's actuated machines."""
+        return self.inner.actuated
+
+    @property
+    def name(self) -> str:
+        """Label used in tables (the inner controller's)."""
+        return str(getattr(self.inner, "name", "controller"))
+
+    def __call__(self, t_s: float, y: FloatArray) -> ControlAction:
+        """The inner action with ``u`` clipped."""
+        act = self.inner(t_s, y)
+        u = np.clip(act.u_pu, -self.u_max_pu, self.u_max_pu)
+        return ControlAction(u_pu=u, wac_on=act.wac_on, gain=act.gain)
 
 
 def save_static_gain(
