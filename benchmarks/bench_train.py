@@ -42,6 +42,7 @@ import drl
 from drl.env import NewEnglandEnv, build_system
 from drl.train import preset, train
 from drl.vec_env import NewEnglandVecEnv
+from toolbox.atomic import atomic_write_text
 
 PAPER_STEPS = 5000 * 500
 ROW = "{:<34}{:>12}{:>12}{:>10}"
@@ -151,10 +152,7 @@ def main() -> None:
     print(f"paper preset (2.5 M steps at our rate): {estimate:.0f} s = {estimate / 60:.1f} min "
           f"(goal < 10 min)")  # fmt: skip
     if args.json:
-        fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(args.json)) or ".")
-        with os.fdopen(fd, "w") as fh:
-            json.dump(report, fh, indent=2)
-        os.replace(tmp, args.json)
+        atomic_write_text(args.json, json.dumps(report, indent=2))
 
 
 if __name__ == "__main__":

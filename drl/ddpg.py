@@ -14,7 +14,8 @@ Learning (Lillicrap et al. 2016), on a minibatch with importance weights ``w_i``
 - targets: ``Theta' <- tau Theta + (1 - tau) Theta'`` (:func:`polyak_update`).
 
 Exploration: Gaussian noise ``N(0, sigma^2)`` added to each action component, then clipped to
-``[-1, 1]`` (:func:`gaussian_exploration`; ``sigma = 0.1``, i.e. ``0.1 k_max`` of gain).
+``[-1, 1]`` (:func:`gaussian_exploration`; ``sigma = 0.02``, i.e. ``0.02 k_max`` of gain,
+:class:`drl.train.TrainConfig`).
 
 References
 ----------

@@ -40,12 +40,11 @@ from __future__ import annotations
 import csv
 import json
 import os
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
@@ -63,6 +62,7 @@ from drl.ddpg import (
 from drl.env import EnvConfig
 from drl.replay import PrioritizedReplay, RetrySet, beta_schedule
 from drl.vec_env import NewEnglandVecEnv
+from toolbox.atomic import atomic_path
 
 __all__ = [
     "CHECKPOINT_NAME",
@@ -90,10 +90,8 @@ CURVE_NAME = "learning_curve.csv"
 CURVE_COLUMNS = (
     "episode", "seed", "retry", "steps", "reward", "reward_avg20", "unstable", "unstable_count",
 )  # fmt: skip
-#: Window of the running average of the learning curve (the paper's Fig. 6).
+#: Window of the running average of the learning curve (the paper's Fig. 5).
 AVERAGE_WINDOW = 20
-#: Permissions of the files written through a temporary file (``mkstemp`` makes them 0600).
-FILE_MODE = 0o644
 _FORMAT = 1
 
 
@@ -126,9 +124,20 @@ class TrainConfig:
     tau : float
         Soft-update rate of the targets, ``tau << 1`` (paper); 0.005 as in Stable-Baselines3.
     exploration_sigma : float
-        Standard deviation of the Gaussian exploration noise on each action component.
+        Standard deviation of the Gaussian exploration noise on each action component (not
+        given by the paper). 0.02: a fresh noise on every step makes the frozen gain of that
+        step a random matrix, and random gains of 0.1 k_max in the 76 directions destabilize
+        the loop often enough that with 0.1 (and with 0.05) every run tried ended with the actor
+        in the unstable region (closing note of issue 6).
+    exploration : {"step", "episode"}
+        ``"step"``: a fresh Gaussian noise on every step (Lillicrap et al.); ``"episode"``: one
+        noise vector per episode, held over all its steps, so that a perturbed gain acts long
+        enough to change the trajectory measurably (exploration in the space of gains, not of
+        single steps).
     learning_starts : int
-        Transitions stored before the first update.
+        Transitions stored before the first update, at most ``buffer_size`` (1000: a full
+        buffer, so that the first minibatches are not drawn from a few steps; with 256 the
+        actor saturated its tanh within the first rounds).
     updates_per_step : int
         DDPG updates after each batched environment step.
     per_alpha : float
@@ -159,8 +168,9 @@ class TrainConfig:
     critic_lr: float = 1e-4
     hidden: int = 64
     tau: float = 0.005
-    exploration_sigma: float = 0.1
-    learning_starts: int = 256
+    exploration_sigma: float = 0.02
+    exploration: Literal["step", "episode"] = "step"
+    learning_starts: int = 1000
     updates_per_step: int = 1
     per_alpha: float = 0.6
     per_beta0: float = 0.4
@@ -197,6 +207,19 @@ class TrainConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and np.isfinite(value) and value >= 0):
                 raise TrainConfigError(f"{name}: expected a finite number >= 0, got {value!r}")
+        self._check_choices()
+
+    def _check_choices(self) -> None:
+        for name in ("learning_starts", "batch_size"):
+            if getattr(self, name) > self.buffer_size:
+                raise TrainConfigError(
+                    f"{name}: expected at most buffer_size = {self.buffer_size} (the buffer "
+                    f"never holds more), got {getattr(self, name)}"
+                )
+        if self.exploration not in ("step", "episode"):
+            raise TrainConfigError(
+                f"exploration: expected 'step' or 'episode', got {self.exploration!r}"
+            )
         if not isinstance(self.seed, int) or self.seed < 0:
             raise TrainConfigError(f"seed: expected an integer >= 0, got {self.seed!r}")
 
@@ -230,6 +253,7 @@ PRESETS: dict[str, TrainConfig] = {
         checkpoint_every=4,
     ),
     "paper": TrainConfig(),
+    "p-index": TrainConfig(env=EnvConfig(reward="p_index")),
 }
 
 
@@ -325,13 +349,10 @@ def _write_rows(path: Path, rows: list[dict[str, Any]], *, append: bool) -> None
             fh.flush()
             os.fsync(fh.fileno())
         return
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".csv")
-    with os.fdopen(fd, "w", newline="") as fh:
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(CURVE_COLUMNS)
         writer.writerows([[_format(r[c]) for c in CURVE_COLUMNS] for r in rows])
-    os.chmod(tmp, FILE_MODE)
-    os.replace(tmp, path)
 
 
 def read_learning_curve(path: str | os.PathLike[str]) -> pd.DataFrame:
@@ -343,15 +364,8 @@ def read_learning_curve(path: str | os.PathLike[str]) -> pd.DataFrame:
 def _save_atomic(obj: dict[str, Any], path: Path) -> None:
     """``torch.save`` to a temporary file beside ``path``, then ``os.replace``: a reader sees the
     old file or the new one, never a partial one."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         torch.save(obj, tmp)
-        os.chmod(tmp, FILE_MODE)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -557,11 +571,17 @@ def train(
 
             # --- observe ---
             obs = envs.reset(seeds)
+            if config.exploration == "episode":  # drawn only then: "step" runs keep their stream
+                held = rng.normal(0.0, config.exploration_sigma, size=(n, act_dim))
             while envs.running.any():
                 # --- act: mu(s) plus exploration noise ---
                 with torch.no_grad():
                     action = nets.actor(torch.as_tensor(obs, dtype=torch.float32)).numpy()
-                action = gaussian_exploration(action, sigma=config.exploration_sigma, rng=rng)
+                if config.exploration == "episode":
+                    action = np.clip(action + held, -1.0, 1.0)
+                else:
+                    action = gaussian_exploration(action, sigma=config.exploration_sigma,
+                                                  rng=rng)  # fmt: skip
 
                 # --- step the running environments ---
                 step = envs.step(action)

@@ -28,7 +28,6 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
-import tempfile
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -37,6 +36,8 @@ from typing import Any, Literal, TypeVar
 
 import numpy as np
 import pandas as pd
+
+from toolbox.atomic import atomic_write_text as _atomic_write_text
 
 __all__ = [
     "ExecutorKind",
@@ -62,7 +63,6 @@ ExecutorKind = Literal["process", "serial", "dask"]
 #: ``"does not hold"``: measured and not reproduced; ``"n/a"``: the study makes no claim check.
 Verdict = Literal["holds", "partly", "does not hold", "n/a"]
 _VERDICTS = ("holds", "partly", "does not hold", "n/a")
-FILE_MODE = 0o644
 
 
 class StudyError(ValueError):
@@ -256,19 +256,9 @@ class StudyResult:
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
-    """Write ``text`` to ``path`` through a temporary file and ``os.replace``."""
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=target.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.chmod(tmp, FILE_MODE)
-        os.replace(tmp, target)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return target
+    """Write ``text`` to ``path`` through a temporary file and ``os.replace``
+    (:func:`toolbox.atomic.atomic_write_text`: mode 0644, parent folder created)."""
+    return _atomic_write_text(path, text)
 
 
 def _json_ready(value: Any) -> Any:

@@ -35,9 +35,7 @@ inter-area eigenvector and holds that mode alone (rank 2).
 
 from __future__ import annotations
 
-import contextlib
 import time
-from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
@@ -51,7 +49,14 @@ from baselines.lqr import design_plant, h2_problem
 from baselines.sparse_lqr import sparse_lqr
 from drl.env import EnvConfig, GainScaling
 from drl.reward import dmd_eigenvalues
-from studies.common import StudyContext, StudyError, StudyResult, Verdict, parallel_map
+from studies.common import (
+    StudyContext,
+    StudyError,
+    StudyResult,
+    Verdict,
+    one_blas_thread,
+    parallel_map,
+)
 from studies.figures import save_figure
 from studies.suite import plant
 from toolbox.closedloop import ringdown_states, static_gain_spectrum
@@ -87,19 +92,6 @@ PAPER_MEAN_AE_IMAG = 0.13
 _ENV = EnvConfig()
 #: Label of the noise-free reference scenario.
 NOISE_FREE = "H2 PMU feedback, no noise"
-
-
-def _serial_blas() -> AbstractContextManager[Any]:
-    """One BLAS thread for the enclosed work (a no-op without ``threadpoolctl``).
-
-    The dense problems here are small (92 swing states, 19 x 100 DMD windows); on the shared
-    2-core machine multithreaded OpenBLAS runs them tens of times slower under load.
-    """
-    try:
-        from threadpoolctl import threadpool_limits  # type: ignore[import-untyped]
-    except ImportError:  # pragma: no cover - installed with the scientific stack
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=1, user_api="blas")
 
 
 def reward_label(rank: int) -> str:
@@ -283,7 +275,7 @@ def dmd_task(task: DmdTask) -> DmdRun:
     -------
     DmdRun
     """
-    with _serial_blas():
+    with one_blas_thread():
         return _estimates(task)
 
 
@@ -425,7 +417,7 @@ def run(ctx: StudyContext, config: DmdAccuracyConfig | None = None) -> StudyResu
     cfg = config if config is not None else (
         DmdAccuracyConfig.quick() if ctx.quick else DmdAccuracyConfig()
     )  # fmt: skip
-    with _serial_blas():
+    with one_blas_thread():
         return _study(ctx, cfg)
 
 

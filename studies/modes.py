@@ -29,9 +29,7 @@ does not but the paper's set is no worse a choice (its H2 PMU cost within
 
 from __future__ import annotations
 
-import contextlib
 import time
-from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from typing import Any
 
@@ -48,7 +46,14 @@ from baselines.lqr import (
     simulate_state_feedback,
 )
 from baselines.sparse_lqr import sparse_lqr
-from studies.common import StudyContext, StudyError, StudyResult, Verdict, parallel_map
+from studies.common import (
+    StudyContext,
+    StudyError,
+    StudyResult,
+    Verdict,
+    one_blas_thread,
+    parallel_map,
+)
 from studies.figures import plot_mode_shape, save_figure
 from studies.suite import SuiteEntry, plant
 from toolbox.case import load_case
@@ -78,19 +83,6 @@ STATE_KINDS: tuple[StateKind, ...] = ("speed", "angle", "machine", "all")
 #: Columns of the mode tables.
 MODE_COLUMNS = ["mode", "kind", "real", "imag", "freq_hz", "omega_n_rad_s", "zeta",
                 "dominant_gen", "em_fraction"]  # fmt: skip
-
-
-def _serial_blas() -> AbstractContextManager[Any]:
-    """One BLAS thread for the enclosed work (a no-op without ``threadpoolctl``).
-
-    The dense problems here are small (92 swing states, 19 x 100 DMD windows); on the shared
-    2-core machine multithreaded OpenBLAS runs them tens of times slower under load.
-    """
-    try:
-        from threadpoolctl import threadpool_limits  # type: ignore[import-untyped]
-    except ImportError:  # pragma: no cover - installed with the scientific stack
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=1, user_api="blas")
 
 
 @dataclass(frozen=True)
@@ -176,7 +168,7 @@ def ringdown_task(task: RingdownTask) -> FloatArray:
     -------
     ndarray, shape (N,)
     """
-    with _serial_blas():
+    with one_blas_thread():
         return _ringdowns(task)
 
 
@@ -295,7 +287,7 @@ def run(ctx: StudyContext, config: ModesConfig | None = None) -> StudyResult:
         ``mode_shape_tuned_pss.png`` (Fig. 2).
     """
     cfg = config if config is not None else (ModesConfig.quick() if ctx.quick else ModesConfig())
-    with _serial_blas():
+    with one_blas_thread():
         return _study(ctx, cfg)
 
 

@@ -14,7 +14,13 @@ from dataclasses import replace
 from pathlib import Path
 from types import ModuleType
 
-from studies.common import StudyContext, StudyError, StudyResult, write_result
+from studies.common import (
+    StudyContext,
+    StudyError,
+    StudyResult,
+    one_blas_thread,
+    write_result,
+)
 from studies.suite import use_design_cache
 
 __all__ = ["DESIGN_CACHE_DIR", "STUDIES", "run_study", "study_module"]
@@ -74,7 +80,8 @@ def run_study(name: str, context: StudyContext) -> StudyResult:
     module = study_module(name)
     use_design_cache(Path(context.out_dir) / DESIGN_CACHE_DIR)
     start = time.perf_counter()
-    result: StudyResult = module.run(context)
+    with one_blas_thread():  # small dense problems: one thread is faster and reproducible
+        result: StudyResult = module.run(context)
     result = replace(result, wall_s=time.perf_counter() - start)
     write_result(result, context.folder(name))
     return result

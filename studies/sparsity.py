@@ -27,9 +27,7 @@ control of power networks", IEEE Trans. Power Syst. 29(5), 2014.
 
 from __future__ import annotations
 
-import contextlib
 import time
-from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from typing import Any
 
@@ -47,7 +45,7 @@ from baselines.sparse_lqr import (
     sparse_lqr_path,
     structured_h2,
 )
-from studies.common import StudyContext, StudyError, StudyResult
+from studies.common import StudyContext, StudyError, StudyResult, one_blas_thread
 from studies.figures import save_figure
 from studies.suite import plant
 from toolbox.controllers import PAPER_ACTUATED
@@ -56,19 +54,6 @@ __all__ = ["NAME", "TITLE", "SparsityConfig", "run"]
 
 NAME = "sparsity"
 TITLE = "Sparsity-promoting H2 PMU feedback: H2 loss against communication links"
-
-
-def _serial_blas() -> AbstractContextManager[Any]:
-    """One BLAS thread for the enclosed work (a no-op without ``threadpoolctl``).
-
-    The dense problems here are small (92 swing states, 19 x 100 DMD windows); on the shared
-    2-core machine multithreaded OpenBLAS runs them tens of times slower under load.
-    """
-    try:
-        from threadpoolctl import threadpool_limits  # type: ignore[import-untyped]
-    except ImportError:  # pragma: no cover - installed with the scientific stack
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=1, user_api="blas")
 
 
 def _gens(acts: tuple[int, ...]) -> str:
@@ -229,7 +214,7 @@ def run(ctx: StudyContext, config: SparsityConfig | None = None) -> StudyResult:
     cfg = config if config is not None else (
         SparsityConfig.quick() if ctx.quick else SparsityConfig()
     )  # fmt: skip
-    with _serial_blas():
+    with one_blas_thread():
         return _study(ctx, cfg)
 
 

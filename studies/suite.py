@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -42,6 +41,7 @@ from numpy.typing import NDArray
 from baselines.lqr import DesignConfig, H2Problem, design_plant, h2_problem, lqr_design
 from baselines.oracle import oracle_design
 from baselines.sparse_lqr import SparseConfig, sparse_lqr, sparse_lqr_path
+from toolbox.atomic import atomic_path
 from toolbox.case import load_case
 from toolbox.controllers import PAPER_ACTUATED, Controller, StaticGain, SwitchingControl
 from toolbox.dynamics import PowerSystemModel, build_model
@@ -195,14 +195,8 @@ def _static_designs(
         for e in entries:
             static = e.static_gain
             arrays[e.name] = e.state_gain if static is None else static.K
-        fd, tmp = tempfile.mkstemp(dir=cache.parent, suffix=".npz")
-        os.close(fd)
-        try:
+        with atomic_path(cache, suffix=".npz") as tmp:
             np.savez(tmp, **arrays)
-            os.replace(tmp, cache)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
     return entries
 
 

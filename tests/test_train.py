@@ -17,6 +17,7 @@ from drl.train import (
     CHECKPOINT_NAME,
     CURVE_COLUMNS,
     CURVE_NAME,
+    PRESETS,
     RoundReport,
     TrainConfig,
     TrainConfigError,
@@ -185,8 +186,30 @@ def test_presets_and_config_round_trip() -> None:
         ({"batch_size": 0}, "batch_size"),
         ({"actor_lr": -1.0}, "actor_lr"),
         ({"seed": -1}, "seed"),
+        ({"learning_starts": 2000, "buffer_size": 1000}, "learning_starts: expected at most"),
+        ({"batch_size": 64, "buffer_size": 40, "learning_starts": 32}, "batch_size: expected"),
+        ({"exploration": "ou"}, "exploration: expected 'step' or 'episode'"),
     ],
 )
 def test_config_errors_name_the_field(changes: dict[str, object], match: str) -> None:
     with pytest.raises(TrainConfigError, match=match):
         replace(TINY, **changes)  # type: ignore[arg-type]
+
+
+def test_every_preset_learns(tmp_path: Path) -> None:
+    """The first update comes once the buffer holds learning_starts transitions: every preset
+    must reach it (a learning_starts above buffer_size once made a whole run without updates)."""
+    for name in PRESETS:
+        cfg = preset(name)
+        assert cfg.learning_starts <= cfg.buffer_size, name
+        assert cfg.learning_starts <= cfg.num_envs * cfg.env.max_steps * cfg.episodes, name
+
+
+def test_episode_exploration_runs_and_is_deterministic(tmp_path: Path) -> None:
+    cfg = replace(TINY, exploration="episode", episodes=4)
+    a = train(cfg, tmp_path / "a")
+    b = train(cfg, tmp_path / "b")
+    assert a.updates > 0
+    pd.testing.assert_frame_equal(a.curve, b.curve)
+    step = train(replace(cfg, exploration="step"), tmp_path / "c")
+    assert not a.curve["reward"].equals(step.curve["reward"])

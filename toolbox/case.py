@@ -23,7 +23,6 @@ import csv
 import dataclasses
 import math
 import os
-import tempfile
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -32,6 +31,8 @@ from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from toolbox.atomic import atomic_path
 
 __all__ = [
     "BusData",
@@ -877,17 +878,14 @@ def write_pss_table(pss: PssData, path: str | os.PathLike[str]) -> None:
     _check_pss(pss)
     path = Path(path)
     columns = [getattr(pss, field) for field in _PSS_COLUMNS.values()]
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "w", newline="", encoding="utf-8") as stream:
-            writer = csv.writer(stream, lineterminator="\n")
-            writer.writerow(_PSS_COLUMNS)
-            for row in zip(*columns, strict=True):
-                writer.writerow(repr(value.item()) for value in row)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    with (
+        atomic_path(path) as temporary,
+        temporary.open("w", newline="", encoding="utf-8") as stream,
+    ):
+        writer = csv.writer(stream, lineterminator="\n")
+        writer.writerow(_PSS_COLUMNS)
+        for row in zip(*columns, strict=True):
+            writer.writerow(repr(value.item()) for value in row)
 
 
 def case_folder(name_or_path: str | os.PathLike[str]) -> Path:

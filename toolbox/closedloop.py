@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -23,6 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from toolbox.atomic import atomic_path, atomic_write_text
 from toolbox.controllers import ControlAction, Controller, StaticGain, measurement_generators
 from toolbox.delay import delay_spectrum
 from toolbox.dynamics import PowerSystemModel
@@ -122,23 +122,13 @@ class ClosedLoopResult:
         """Write ``t, omega_pu, delta_rad, u_wac, p_index, wac_on`` to ``path`` (.npz) and the
         metrics to ``<stem>.metrics.json`` beside it, both atomically."""
         target = Path(path)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=target.parent, suffix=".npz")
-        os.close(fd)
-        try:
+        with atomic_path(target, suffix=".npz") as tmp:
             np.savez(tmp, t=self.t_s, omega_pu=self.omega_pu, delta_rad=self.delta_rad,
                      u_wac=self.u_wac, p_index=self.p_index, wac_on=self.wac_on)  # fmt: skip
-            os.replace(tmp, target)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
         meta = target.with_suffix("").with_suffix(".metrics.json")
         doc: dict[str, Any] = {"controller": self.controller, "plant": self.plant}
         doc.update(self.metrics.to_json_dict())
-        fd, tmp = tempfile.mkstemp(dir=target.parent, suffix=".json")
-        with os.fdopen(fd, "w") as fh:
-            json.dump(doc, fh, indent=2)
-        os.replace(tmp, meta)
+        atomic_write_text(meta, json.dumps(doc, indent=2))
         return target, meta
 
 

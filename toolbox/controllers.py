@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,6 +35,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from toolbox.atomic import atomic_path
 from toolbox.metrics import PIndexWeights, p_index
 
 __all__ = [
@@ -291,10 +291,7 @@ def save_static_gain(
     """Write a static gain to ``path`` (.npz, atomically): ``K``, ``actuated``, ``name``,
     ``measurement_names`` and a JSON ``record`` of how it was designed."""
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, suffix=".npz")
-    os.close(fd)
-    try:
+    with atomic_path(target, suffix=".npz") as tmp:
         np.savez(
             tmp,
             K=gain.K,
@@ -303,10 +300,6 @@ def save_static_gain(
             measurement_names=np.array(measurement_names, dtype=str),
             record=np.array(json.dumps(record or {})),
         )
-        os.replace(tmp, target)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return target
 
 

@@ -18,7 +18,6 @@ ACM Trans. Math. Softw. 29(3), 2003.
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -27,6 +26,7 @@ import control
 import numpy as np
 from numpy.typing import NDArray
 
+from toolbox.atomic import atomic_path
 from toolbox.dynamics import PowerSystemModel
 
 __all__ = ["LinearModel", "complex_step_jacobians", "linearize"]
@@ -152,9 +152,7 @@ class LinearModel:
     def save_npz(self, path: str | os.PathLike[str]) -> Path:
         """Write ``A, B_vref, B_pm, C, x0`` and the name arrays to ``path`` (atomically)."""
         target = Path(path)
-        fd, tmp = tempfile.mkstemp(dir=target.parent or ".", suffix=".npz")
-        os.close(fd)
-        try:
+        with atomic_path(target, suffix=".npz") as tmp:
             np.savez(
                 tmp,
                 A=self.A,
@@ -167,10 +165,6 @@ class LinearModel:
                 input_names_pm=np.array(self.input_names_pm),
                 output_names=np.array(self.output_names),
             )
-            os.replace(tmp, target)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
         return target
 
 

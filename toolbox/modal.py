@@ -37,7 +37,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -47,6 +46,8 @@ import numpy as np
 import pandas as pd
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
+
+from toolbox.atomic import atomic_write_text
 
 __all__ = [
     "EM_BAND_HZ",
@@ -400,12 +401,7 @@ class ModeTable:
         fmt = {".csv": "csv", ".md": "md", ".tex": "latex", ".json": "json"}.get(target.suffix)
         if fmt is None:
             raise ValueError(f"path: expected a .csv, .md, .tex or .json file, got {target.name}")
-        text = self.to_format(fmt, full=full)
-        fd, tmp = tempfile.mkstemp(dir=target.parent, suffix=target.suffix)
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, target)
-        return target
+        return atomic_write_text(target, self.to_format(fmt, full=full))
 
 
 def mode_table(system: Any, *, decomposition: ModalDecomposition | None = None) -> ModeTable:
