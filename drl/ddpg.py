@@ -238,9 +238,17 @@ def critic_loss(
     return (batch.weights * td.pow(2)).mean(), td.detach()
 
 
-def actor_loss(actor: Actor, critic: Critic, obs: torch.Tensor) -> torch.Tensor:
-    """``-mean Q(s, mu(s))``, the deterministic policy gradient objective."""
-    return -critic(obs, actor(obs)).mean()
+def actor_loss(
+    actor: Actor, critic: Critic, obs: torch.Tensor, *, action_l2: float = 0.0
+) -> torch.Tensor:
+    """``-mean Q(s, mu(s)) + action_l2 mean |mu(s)|^2``, the deterministic policy gradient
+    objective with an optional penalty on the action (the ``action_l2`` of the DDPG in OpenAI
+    Baselines' HER), which keeps the tanh of the actor away from saturation."""
+    action = actor(obs)
+    loss = -critic(obs, action).mean()
+    if action_l2 > 0.0:
+        loss = loss + action_l2 * action.pow(2).sum(dim=-1).mean()
+    return loss
 
 
 def gaussian_exploration(

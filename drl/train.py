@@ -134,6 +134,9 @@ class TrainConfig:
         noise vector per episode, held over all its steps, so that a perturbed gain acts long
         enough to change the trajectory measurably (exploration in the space of gains, not of
         single steps).
+    action_l2 : float
+        Weight of the penalty ``|mu(s)|^2`` in the actor loss (:func:`drl.ddpg.actor_loss`;
+        0: the paper's plain DDPG).
     learning_starts : int
         Transitions stored before the first update, at most ``buffer_size`` (1000: a full
         buffer, so that the first minibatches are not drawn from a few steps; with 256 the
@@ -170,6 +173,7 @@ class TrainConfig:
     tau: float = 0.005
     exploration_sigma: float = 0.02
     exploration: Literal["step", "episode"] = "step"
+    action_l2: float = 0.0
     learning_starts: int = 1000
     updates_per_step: int = 1
     per_alpha: float = 0.6
@@ -203,7 +207,7 @@ class TrainConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and np.isfinite(value) and value > 0):
                 raise TrainConfigError(f"{name}: expected a finite number > 0, got {value!r}")
-        for name in ("exploration_sigma", "per_alpha"):
+        for name in ("exploration_sigma", "per_alpha", "action_l2"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and np.isfinite(value) and value >= 0):
                 raise TrainConfigError(f"{name}: expected a finite number >= 0, got {value!r}")
@@ -612,7 +616,8 @@ def train(
                     nets.critic_opt.step()
 
                     # --- update the actor (deterministic policy gradient) ---
-                    loss_pi = actor_loss(nets.actor, nets.critic, batch.obs)
+                    loss_pi = actor_loss(nets.actor, nets.critic, batch.obs,
+                                         action_l2=config.action_l2)  # fmt: skip
                     nets.actor_opt.zero_grad()
                     loss_pi.backward()
                     nets.actor_opt.step()

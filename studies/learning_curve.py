@@ -282,8 +282,12 @@ def _figure(
     return save_figure(fig, folder / "learning_curve.png")
 
 
-def _verdict(last: float, first: float, pss: float) -> Verdict:
-    """Holds when the late mean beats both the early mean and PSS only, partly for one."""
+def _verdict(last: float, first: float, pss: float, unstable_late: float) -> Verdict:
+    """Holds when the late mean beats both the early mean and PSS only, partly for one; never
+    when most late episodes end on the instability penalty (a return raised by ending episodes
+    early is no learned damping)."""
+    if unstable_late > 0.5:
+        return "does not hold"
     wins = int(last > first) + int(last > pss)
     return "holds" if wins == 2 else "partly" if wins == 1 else "does not hold"
 
@@ -325,7 +329,9 @@ def run(ctx: StudyContext, config: LearningCurveConfig | None = None) -> StudyRe
     first = numbers["first_edge_mean_reward"]
     last = numbers["last_edge_mean_reward"]
     pss = numbers["pss_only_mean_return"]
-    verdict = _verdict(last, first, pss)
+    late_count = max(1, math.ceil(cfg.edge_fraction * len(curve)))
+    unstable_late = float(numbers["unstable_last_edge"]) / late_count
+    verdict = _verdict(last, first, pss, unstable_late)
     summary = (
         f"Over the {len(curve)} training episodes of the agent (at most "
         f"{train_config.env.max_steps} steps each), the mean episode reward of the last {pct} is "
@@ -338,8 +344,15 @@ def run(ctx: StudyContext, config: LearningCurveConfig | None = None) -> StudyRe
         f"{len(reference)} of the run's episode seeds "
         f"({numbers['pss_only_unstable']:.0f} of them ended on the penalty), so the late agent "
         f"{'beats' if last > pss else 'does not beat'} PSS only (difference {last - pss:+.1f}). "
-        f"The paper's claim (the average reward rises and levels off, checked here as: the late "
-        f"mean lies above the early mean and above PSS only) {_CLAIM_WORDS[verdict]}."
+        + (
+            f"{100 * unstable_late:.0f} % of the late episodes end on the instability penalty: "
+            "their higher return comes from ending early, not from damping. "
+            if unstable_late > 0.5
+            else ""
+        )
+        + f"The paper's claim (the average reward rises and levels off, checked here as: the "
+        f"late mean lies above the early mean and above PSS only, with most late episodes "
+        f"stable) {_CLAIM_WORDS[verdict]}."
     )
     headline: dict[str, Any] = dict(numbers)
     headline["last_beats_first"] = bool(last > first)

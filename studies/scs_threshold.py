@@ -334,9 +334,20 @@ def _figure(
     return save_figure(fig, folder / "scs_threshold.png")
 
 
-def _verdict(interior: bool, r_hat: float) -> Verdict:
-    """Holds: an interior minimum within a factor 2 of 0.06; partly: elsewhere; else not."""
-    if not interior:
+#: An SCS whose minimizing threshold leaves the agent off, or gains less than this over PSS
+#: only (%), is no working switching strategy, whatever its threshold.
+MIN_GAIN_PCT = 1.0
+
+
+def _effective(on_fraction: float, p_at_r_hat: float, p_pss_only: float) -> bool:
+    """The SCS at ``r_hat`` switches the agent on and lowers P̄ by ``MIN_GAIN_PCT``."""
+    return on_fraction > 0.0 and p_at_r_hat < (1.0 - MIN_GAIN_PCT / 100.0) * p_pss_only
+
+
+def _verdict(interior: bool, r_hat: float, effective: bool = True) -> Verdict:
+    """Holds: an interior minimum within a factor 2 of 0.06 where the SCS is effective
+    (:func:`_effective`); partly: an effective interior minimum elsewhere; else not."""
+    if not (interior and effective):
         return "does not hold"
     near = abs(np.log(r_hat / PAPER_SCS_THRESHOLD)) <= np.log(PAPER_MATCH_FACTOR)
     return "holds" if near else "partly"
@@ -492,6 +503,13 @@ def _summary(numbers: dict[str, Any], verdict: Verdict) -> str:
         )
     else:
         text += f"The initial P of the states reach {p_max:.4f} (median {p_med:.4f}). "
+    if numbers["interior_minimum"] and not numbers["scs_effective"]:
+        text += (
+            f"At that minimum the SCS does not work as a switching strategy (the agent is on "
+            f"{100 * numbers['wac_on_fraction_at_r_hat']:.1f} % of the time and P̄ is not "
+            f"{MIN_GAIN_PCT:g} % below PSS only): the best threshold is the one that keeps "
+            "the agent off. "
+        )
     text += f"The paper's claim (an interior minimum near r_hat = 0.06) {_claim(verdict, r_hat)}."
     if numbers["diverged_runs"]:
         text += f" {numbers['diverged_runs']} runs left the angle limit (P̄ cut short)."
@@ -531,7 +549,12 @@ def run(ctx: StudyContext, config: ScsThresholdConfig | None = None) -> StudyRes
     sweep = _Sweep.collect(thresholds, parallel_map(sweep_state, tasks, executor=ctx.executor))
     numbers = sweep.numbers()
     r_hat = numbers["r_hat"]
-    verdict = _verdict(numbers["interior_minimum"], r_hat)
+    numbers["scs_effective"] = _effective(
+        numbers["wac_on_fraction_at_r_hat"],
+        numbers["cumulative_p_at_r_hat"],
+        numbers["cumulative_p_pss_only"],
+    )
+    verdict = _verdict(numbers["interior_minimum"], r_hat, numbers["scs_effective"])
     figure = _figure(sweep.grid, sweep.norm, sweep.p_bar.mean(axis=0),
                      numbers["cumulative_p_pss_only"], sweep.initial_p, r_hat, folder)  # fmt: skip
     return StudyResult(

@@ -148,3 +148,14 @@ def test_state_dict_round_trip() -> None:
     s = torch.randn(3, 19)
     torch.testing.assert_close(a.actor(s), b.actor(s))
     torch.testing.assert_close(a.critic_target(s, a.actor(s)), b.critic_target(s, b.actor(s)))
+
+
+def test_action_l2_adds_the_mean_squared_action() -> None:
+    torch.manual_seed(6)
+    nets = make_networks(19, 76, hidden=16, actor_lr=1e-3, critic_lr=1e-3)
+    obs = _batch().obs
+    plain = actor_loss(nets.actor, nets.critic, obs)
+    a = nets.actor(obs)
+    penalized = actor_loss(nets.actor, nets.critic, obs, action_l2=2.0)
+    want = plain + 2.0 * a.pow(2).sum(dim=-1).mean()
+    assert penalized.item() == pytest.approx(want.item(), rel=1e-6)

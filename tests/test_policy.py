@@ -88,3 +88,27 @@ def test_runs_in_evaluate_nonlinear(run_dir: Path, ne_model_tuned: PowerSystemMo
     )  # fmt: skip
     assert result.plant == "nonlinear" and not result.metrics.diverged
     assert result.u_wac.shape[1] == 4 and np.abs(result.u_wac).max() > 0
+
+
+def test_the_shipped_agent_is_the_paper_preset_run() -> None:
+    """The checkpoint shipped for the report: made by ``iao train --preset paper --seed 0``."""
+    import json as _json
+
+    from drl.policy import SHIPPED_AGENT, shipped_agent_path
+    from drl.train import TrainConfig, load_checkpoint, preset, read_learning_curve
+
+    folder = shipped_agent_path()
+    assert folder == SHIPPED_AGENT
+    state = load_checkpoint(folder)
+    config = TrainConfig.from_dict(_json.loads(state["config"]))
+    assert config == preset("paper", seed=0)
+    assert TrainConfig.from_dict(_json.loads((folder / "config.json").read_text())) == config
+    curve = read_learning_curve(folder)
+    assert len(curve) == state["episodes_done"] == config.episodes
+    assert state["updates"] > 0
+    controller = load_policy(folder)
+    assert controller.actuated == config.env.actuated
+    k = controller.policy(np.zeros((3, 19)))
+    assert k.shape == (3, 4, 19) and np.all(np.isfinite(k))
+    # small enough to ship in the repository
+    assert (folder / "checkpoint.pt").stat().st_size < 2_000_000

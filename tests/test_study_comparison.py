@@ -43,11 +43,19 @@ def suite(result: StudyResult) -> tuple:  # the run designed it: cached
     return controller_suite(quick=True)
 
 
-def _labels(suite: tuple) -> list[str]:
+def _labels(suite: tuple, present: list[str] | None = None) -> list[str]:
+    """Column labels: one per static controller, one per frozen time of each agent. An agent
+    that left the angle limit before a freeze time has no gain there: with ``present``, an
+    agent's labels are the non-empty prefix of its freeze times that ``present`` holds."""
     out = []
     for e in suite:
         if e.kind == "agent":
-            out += [f"{e.name}, K({t:g} s)" for t in FREEZE]
+            want = [f"{e.name}, K({t:g} s)" for t in FREEZE]
+            if present is not None:
+                want = [w for w in want if w in present]
+                assert want, f"{e.name}: no frozen gain at all"
+                assert want == [f"{e.name}, K({t:g} s)" for t in FREEZE[: len(want)]]
+            out += want
         else:
             out.append(e.name)
     return out
@@ -74,10 +82,11 @@ def test_every_controller_in_every_table(result: StudyResult, suite: tuple) -> N
     names = [e.name for e in suite]
     assert len(names) == 7 and sum(e.kind == "agent" for e in suite) == 2
     wide = result.tables["eigenvalues_wide"]
-    assert list(wide.columns) == ["mode", "kind", "f_hz_open_loop", *_labels(suite)]
+    cols = list(wide.columns)
+    assert cols == ["mode", "kind", "f_hz_open_loop", *_labels(suite, cols)]
     long = result.tables["eigenvalues_long"]
     assert list(dict.fromkeys(long["controller"])) == names
-    assert list(dict.fromkeys(long["gain"])) == _labels(suite)
+    assert list(dict.fromkeys(long["gain"])) == _labels(suite, cols)
     assert result.tables["interarea_damping"]["controller"].tolist() == names
     metrics = result.tables["metrics"]
     for plant_kind in ("linear", "nonlinear"):
@@ -97,7 +106,7 @@ def test_interarea_row_and_pairing(result: StudyResult, suite: tuple) -> None:
     assert ia["f_hz_open_loop"].item() == pytest.approx(float(row["freq_hz"]))
     assert ia["PSS only"].item() == pytest.approx(float(row["zeta"]))
     long = result.tables["eigenvalues_long"]
-    assert (long["mode"] == "inter-area").sum() == len(_labels(suite))
+    assert (long["mode"] == "inter-area").sum() == len(_labels(suite, list(wide.columns)))
     # PSS only is paired with itself; every mode appears once per gain
     pss = long[long["gain"] == "PSS only"]
     assert np.allclose(pss["distance"], 0.0, atol=1e-9)
@@ -109,7 +118,7 @@ def test_interarea_row_and_pairing(result: StudyResult, suite: tuple) -> None:
 
 def test_finite_and_plausible_numbers(result: StudyResult, suite: tuple) -> None:
     wide = result.tables["eigenvalues_wide"]
-    assert finite_frame(wide, ["f_hz_open_loop", *_labels(suite)])
+    assert finite_frame(wide, ["f_hz_open_loop", *_labels(suite, list(wide.columns))])
     long = result.tables["eigenvalues_long"]
     assert finite_frame(long, ["real", "imag", "f_hz", "zeta", "distance"])
     assert ((long["zeta"] > -1.0) & (long["zeta"] <= 1.0)).all()
@@ -184,7 +193,8 @@ def test_frozen_gain_is_the_gain_the_agent_applied(suite: tuple) -> None:
     y = comparison._measurements(run, ref)
     assert np.allclose(y[0], lin.C @ x0)  # the PMU measurement the controller saw
     frozen = comparison._frozen_gains(agent, run, y, FREEZE)
-    assert [t for t, _ in frozen] == pytest.approx(list(FREEZE))
+    reached = [t for t in FREEZE if t <= run.t_s[-1] + 1e-9]  # a diverged run stops early
+    assert frozen and [t for t, _ in frozen] == pytest.approx(reached)
     for t_s, gain in frozen:
         k = int(round(t_s / 0.02))
         assert np.allclose(-gain @ y[k], run.u_wac[k], atol=1e-12)

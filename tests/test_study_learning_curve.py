@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -98,7 +99,12 @@ def test_verdict_follows_the_numbers(result: StudyResult) -> None:
     last, first, pss = (num["last_edge_mean_reward"], num["first_edge_mean_reward"],
                         num["pss_only_mean_return"])  # fmt: skip
     wins = int(last > first) + int(last > pss)
-    assert result.verdict == {2: "holds", 1: "partly", 0: "does not hold"}[wins]
+    curve = result.tables["learning_curve"]
+    late = curve.tail(max(1, math.ceil(0.1 * len(curve))))
+    if late["unstable"].mean() > 0.5:  # returns raised by ending early are no learning
+        assert result.verdict == "does not hold" and "instability penalty" in result.summary
+    else:
+        assert result.verdict == {2: "holds", 1: "partly", 0: "does not hold"}[wins]
     assert num["last_beats_first"] == (last > first)
     assert num["last_beats_pss_only"] == (last > pss)
     assert f"{pss:.1f}" in result.summary and f"{last:.1f}" in result.summary
@@ -121,3 +127,9 @@ def test_bad_input(tmp_path: Path) -> None:
     with pytest.raises(FileNotFoundError, match="no checkpoint"):
         lc.run(StudyContext(out_dir=tmp_path, agent=tmp_path / "none.pt",
                             executor=Executor("serial")))  # fmt: skip
+
+
+def test_mostly_unstable_late_episodes_never_hold() -> None:
+    assert lc._verdict(-100.0, -500.0, -500.0, unstable_late=0.9) == "does not hold"
+    assert lc._verdict(-100.0, -500.0, -500.0, unstable_late=0.1) == "holds"
+    assert lc._verdict(-100.0, -50.0, -500.0, unstable_late=0.0) == "partly"

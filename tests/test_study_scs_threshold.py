@@ -104,7 +104,10 @@ def test_comparison_and_the_switch_off_limit(result: StudyResult) -> None:
 
 def test_verdict_follows_the_numbers(result: StudyResult) -> None:
     num = result.numbers
-    if not num["interior_minimum"]:
+    effective = num["wac_on_fraction_at_r_hat"] > 0 and (
+        num["cumulative_p_at_r_hat"] < 0.99 * num["cumulative_p_pss_only"])  # fmt: skip
+    assert num["scs_effective"] == effective
+    if not (num["interior_minimum"] and effective):
         assert result.verdict == "does not hold"
     else:
         near = abs(np.log(num["r_hat"] / PAPER_SCS_THRESHOLD)) <= np.log(2.0)
@@ -140,3 +143,12 @@ def test_helpers_and_bad_input() -> None:
         scs.ScsThresholdConfig(n_thresholds=1)
     with pytest.raises(StudyError, match="low_fraction"):
         scs.ScsThresholdConfig(low_fraction=1.5)
+
+
+def test_an_scs_that_keeps_the_agent_off_does_not_hold() -> None:
+    assert not scs._effective(0.0, 1.0, 1.0)
+    assert not scs._effective(0.5, 0.995, 1.0)
+    assert scs._effective(0.5, 0.5, 1.0)
+    assert scs._verdict(True, 0.06, effective=False) == "does not hold"
+    assert scs._verdict(True, 0.06, effective=True) == "holds"
+    assert scs._verdict(True, 0.001, effective=True) == "partly"
