@@ -76,11 +76,18 @@ def render_index(
 ) -> str:
     """The Markdown of ``index.md``."""
     kind = "quick (test-size) report" if quick else "full report"
+    from drl.policy import SHIPPED_AGENT
+
+    shown = (
+        f"the shipped DDPG agent `drl/agents/{SHIPPED_AGENT.name}`"
+        if Path(agent).resolve() == SHIPPED_AGENT.resolve()
+        else f"the DDPG agent `{os.fspath(agent)}`"
+    )
     lines = [
         "# Wide-area damping of inter-area oscillations: the comparison report",
         "",
         f"A {kind} written by `iao report{' --quick' if quick else ''}` in {wall_s:.0f} s, with "
-        f"the DDPG agent `{os.fspath(agent)}`. Each section is one study (`iao study NAME`): "
+        f"{shown}. Each section is one study (`iao study NAME`): "
         "what it shows, whether the paper's claim held, its tables and figures.",
         "",
         "| # | study | verdict on the paper's claim | wall time (s) |",
