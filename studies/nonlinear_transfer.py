@@ -52,7 +52,7 @@ from studies.common import (
 from studies.figures import GEN10_COLOUR, GEN_COLOUR, save_figure
 from studies.suite import SuiteEntry, controller_suite, plant
 from toolbox.closedloop import ClosedLoopResult, EvaluationConfig, evaluate_nonlinear
-from toolbox.controllers import Controller
+from toolbox.controllers import Controller, OutputLimit
 from toolbox.nonlinear import simulate_nonlinear
 from toolbox.scenario import load_scenario
 
@@ -91,6 +91,11 @@ class NonlinearTransferConfig:
     min_gain_pct : float
         A controller beats PSS only when its ``P_bar`` is lower by more than this (%), so that
         a negligible difference does not count.
+    output_limit_pu : float or None
+        Also run every wide-area controller with its signal clipped to this
+        (:class:`toolbox.controllers.OutputLimit`, rows labelled ``"<name>, |u| <= L pu"``):
+        the paper sets no limit, and without one the angle feedback of a gain answers the
+        post-fault operating point with an unbounded exciter signal. ``None``: no such rows.
     """
 
     case_name: str = "new-england"
@@ -100,6 +105,7 @@ class NonlinearTransferConfig:
     t_end_s: float = 10.0
     featured: str = "DDPG + SCS"
     min_gain_pct: float = 1.0
+    output_limit_pu: float | None = 0.05
 
     def __post_init__(self) -> None:
         if not (isinstance(self.min_gain_pct, int | float) and 0.0 <= self.min_gain_pct < 100.0):
@@ -120,6 +126,9 @@ class NonlinearTransferConfig:
                 f"t_end_s: expected a finite duration above dt_s = {self.dt_s} s, "
                 f"got {self.t_end_s!r}"
             )
+        lim = self.output_limit_pu
+        if lim is not None and not (isinstance(lim, int | float) and np.isfinite(lim) and lim > 0):
+            raise StudyError(f"output_limit_pu: expected None or a limit > 0 pu, got {lim!r}")
         if self.featured == BASELINE:
             raise StudyError(f"featured: expected a wide-area controller, got {BASELINE!r}")
 
@@ -304,7 +313,9 @@ def _summary(
     feat = frame[frame["controller"] == cfg.featured]
     parts = [_describe(r, float(base.loc[r["delay_ms"], "cumulative_p"]))
              for _, r in feat.iterrows()]  # fmt: skip
-    others = frame[(frame["controller"] != BASELINE) & (frame["controller"] != cfg.featured)]
+    tag = "" if cfg.output_limit_pu is None else f", |u| <= {cfg.output_limit_pu:g} pu"
+    plain = frame[~frame["controller"].str.endswith(tag)] if tag else frame
+    others = plain[(plain["controller"] != BASELINE) & (plain["controller"] != cfg.featured)]
     n_div = int(others["diverged"].sum())
     b0 = base.iloc[0]
     return (
@@ -317,7 +328,36 @@ def _summary(
         f"lower by more than {cfg.min_gain_pct:g} %) on the nonlinear plant at every delay "
         + ("holds." if not lost else
            f"does not hold: it wins at {_ms(won)} and loses at {_ms(lost)}.")
+        + _limited_sentence(frame, cfg)
     )  # fmt: skip
+
+
+def limited_label(name: str, limit_pu: float) -> str:
+    """The table label of ``name`` with its output clipped to ``limit_pu``."""
+    return f"{name}, |u| <= {limit_pu:g} pu"
+
+
+def _limited_sentence(frame: pd.DataFrame, cfg: NonlinearTransferConfig) -> str:
+    if cfg.output_limit_pu is None:
+        return ""
+    tag = f", |u| <= {cfg.output_limit_pu:g} pu"
+    lim = frame[frame["controller"].str.endswith(tag)]
+    base = frame[frame["controller"] == BASELINE].set_index("delay_ms")["cumulative_p"]
+    parts = []
+    for d, rows in lim.groupby("delay_ms", sort=True):
+        ok = rows[~rows["diverged"]]
+        best = ok.iloc[int(np.argmin(ok["cumulative_p"].to_numpy()))] if len(ok) else None
+        parts.append(
+            f"at {d:.0f} ms {len(ok)} of {len(rows)} ride through"
+            + (f" (best {str(best['controller']).removesuffix(tag)}: P_bar "
+               f"{best['cumulative_p']:.4g} vs {float(base.loc[d]):.4g})"
+               if best is not None else "")
+        )  # fmt: skip
+    return (
+        f" With the wide-area signal clipped to +-{cfg.output_limit_pu:g} pu (not in the paper): "
+        + "; ".join(parts)
+        + "."
+    )
 
 
 def _ms(delays_ms: list[float]) -> str:
@@ -363,10 +403,15 @@ def run(ctx: StudyContext, config: NonlinearTransferConfig | None = None) -> Stu
     with one_blas_thread():
         entries = _entries(ctx, cfg)
     shown = {(BASELINE, cfg.delays_s[0])} | {(cfg.featured, d) for d in cfg.delays_s}
+    runs: list[tuple[str, Controller | None]] = [(e.name, e.controller) for e in entries]
+    if cfg.output_limit_pu is not None:
+        runs += [(limited_label(e.name, cfg.output_limit_pu),
+                  OutputLimit(e.controller, cfg.output_limit_pu))
+                 for e in entries if e.controller is not None]  # fmt: skip
     tasks = [
-        _RunTask(cfg.case_name, cfg.scenario, e.name, e.controller, float(d), cfg.dt_s,
-                 cfg.t_end_s, (e.name, d) in shown)
-        for e in entries for d in cfg.delays_s
+        _RunTask(cfg.case_name, cfg.scenario, label, controller, float(d), cfg.dt_s,
+                 cfg.t_end_s, (label, d) in shown)
+        for label, controller in runs for d in cfg.delays_s
     ]  # fmt: skip
     outcomes = parallel_map(_run_one, tasks, executor=ctx.executor)
     frame = _metrics_frame(outcomes, cfg.min_gain_pct)

@@ -60,8 +60,11 @@ def test_files_exist(result: StudyResult, out: Path) -> None:
 
 def test_every_pmu_controller_at_every_delay(table: pd.DataFrame) -> None:
     cfg = nt.NonlinearTransferConfig.quick()
-    assert set(table["controller"]) == PMU_CONTROLLERS  # the full-state LQR is left out
-    assert len(table) == len(PMU_CONTROLLERS) * len(cfg.delays_s)
+    assert cfg.output_limit_pu is not None
+    limited = {nt.limited_label(n, cfg.output_limit_pu) for n in PMU_CONTROLLERS - {"PSS only"}}
+    # the full-state LQR is left out; every wide-area controller also runs with its output limited
+    assert set(table["controller"]) == PMU_CONTROLLERS | limited
+    assert len(table) == (len(PMU_CONTROLLERS) + len(limited)) * len(cfg.delays_s)
     for _, rows in table.groupby("controller"):
         assert sorted(rows["delay_ms"]) == [1000.0 * d for d in cfg.delays_s]
     assert finite_frame(table, ["cumulative_p", "peak_speed_dev_pu", "control_effort",
@@ -150,3 +153,15 @@ def test_unknown_featured_controller(tmp_path: Path) -> None:
     ctx = StudyContext(out_dir=tmp_path, quick=True, executor=Executor("serial"))
     with pytest.raises(StudyError, match="featured"):
         nt.run(ctx, nt.NonlinearTransferConfig(featured="no such controller", t_end_s=0.1))
+
+
+def test_output_limit_clips_the_wide_area_signal(table: pd.DataFrame) -> None:
+    cfg = nt.NonlinearTransferConfig.quick()
+    assert cfg.output_limit_pu is not None
+    tag = f", |u| <= {cfg.output_limit_pu:g} pu"
+    lim = table[table["controller"].str.endswith(tag)]
+    # the effort of a clipped run is at most (limit^2 x channels x its duration)
+    bound = cfg.output_limit_pu**2 * 4 * lim["simulated_s"] + 1e-12
+    assert (lim["control_effort"] <= bound).all()
+    with pytest.raises(StudyError, match="output_limit_pu"):
+        nt.NonlinearTransferConfig(output_limit_pu=0.0)
