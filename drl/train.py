@@ -1,4 +1,4 @@
-"""Training the DDPG gain scheduler (paper §III, §IV): config, presets, the loop, checkpoints.
+"""Training the DDPG gain scheduler (paper §III, §V): config, presets, the loop, checkpoints.
 
 The loop (:func:`train`) reads top to bottom like CleanRL's ``ddpg_continuous_action.py``:
 observe, act (actor + Gaussian exploration), step, store, sample, update the critic, update the
@@ -101,7 +101,7 @@ class TrainConfigError(ValueError):
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Every setting of a training run; the defaults are the paper's (§IV) where it gives one.
+    """Every setting of a training run; the defaults are the paper's (§V) where it gives one.
 
     Attributes
     ----------
@@ -245,8 +245,9 @@ class TrainConfig:
         return cls(env=EnvConfig(**env_data), **rest)
 
 
-#: The presets of ``iao train --preset``: ``quick`` (seconds, for tests and smoke runs) and
-#: ``paper`` (§IV: 5000 episodes of 500 steps).
+#: The presets of ``iao train --preset``: ``quick`` (seconds, for tests and smoke runs),
+#: ``paper`` (§V: 5000 episodes of 500 steps; the shipped agent) and ``p-index`` (the paper's
+#: settings with the time-domain reward ``-P(t)`` of :class:`drl.env.EnvConfig`, not the paper's).
 PRESETS: dict[str, TrainConfig] = {
     "quick": TrainConfig(
         env=EnvConfig(max_steps=100, dmd_window=50),

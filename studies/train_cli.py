@@ -72,7 +72,8 @@ def add_train_parser(subparsers: Any, handlers: dict[str, _Handler]) -> argparse
         "train", help="train the DDPG gain scheduler (learning curve CSV, checkpoints)"
     )
     p.add_argument("--preset", choices=sorted(PRESETS), default="quick",
-                   help="quick: 20 short episodes; paper: 5000 x 500 steps (§IV)")  # fmt: skip
+                   help="quick: 20 short episodes; paper: 5000 x 500 steps (§V); "
+                        "p-index: the paper's with the reward -P(t)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="the run's one seed")
     p.add_argument("--out", required=True, help="output folder of the run")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
