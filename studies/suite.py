@@ -158,23 +158,26 @@ def _cache_file(case_name: str, actuated: tuple[int, ...], quick: bool, loss: fl
     return _DESIGN_CACHE[0] / f"designs-{h.hexdigest()[:16]}.npz"
 
 
-def _entries_from_arrays(
-    data: dict[str, NDArray[np.float64]], acts: tuple[int, ...]
-) -> tuple[SuiteEntry, ...]:
-    def gain(name: str) -> StaticGain:
-        return StaticGain(data[name], actuated=acts, name=name)
+#: The static designs of the suite, in table order: name and kind.
+_DESIGNS: tuple[tuple[str, ControllerKind], ...] = (
+    ("LQR (full state)", "state"),
+    ("H2 PMU feedback", "static"),
+    ("sparse H2", "static"),
+    ("J(K) oracle", "static"),
+)
 
-    cost = data["costs"]
-    return (
-        SuiteEntry("LQR (full state)", "state", None, state_gain=data["LQR (full state)"],
-                   actuated=acts, h2_cost=float(cost[0])),
-        SuiteEntry("H2 PMU feedback", "static", gain("H2 PMU feedback"), actuated=acts,
-                   h2_cost=float(cost[1])),
-        SuiteEntry("sparse H2", "static", gain("sparse H2"), actuated=acts,
-                   h2_cost=float(cost[2])),
-        SuiteEntry("J(K) oracle", "static", gain("J(K) oracle"), actuated=acts,
-                   h2_cost=float(cost[3])),
-    )  # fmt: skip
+
+def _entries_from_arrays(data: dict[str, NDArray[Any]]) -> tuple[SuiteEntry, ...]:
+    """The suite entries of the design arrays (gains by name, ``costs``, ``actuated``)."""
+    acts = tuple(int(a) for a in data["actuated"])
+    entries = []
+    for (name, kind), cost in zip(_DESIGNS, data["costs"], strict=True):
+        gain = np.asarray(data[name], dtype=np.float64)
+        static = StaticGain(gain, actuated=acts, name=name) if kind == "static" else None
+        state = gain if kind == "state" else None
+        entries.append(SuiteEntry(name, kind, static, state_gain=state, actuated=acts,
+                                  h2_cost=float(cost)))  # fmt: skip
+    return tuple(entries)
 
 
 @lru_cache(maxsize=8)
@@ -184,25 +187,19 @@ def _static_designs(
     cache = _cache_file(case_name, actuated, quick, max_loss_pct)
     if cache is not None and cache.is_file():
         with np.load(cache) as npz:
-            data = {k: npz[k] for k in npz.files}
-        return _entries_from_arrays(data, tuple(int(a) for a in data["actuated"]))
-    entries = _design(case_name, actuated, quick, max_loss_pct)
+            return _entries_from_arrays({k: npz[k] for k in npz.files})
+    data = _design(case_name, actuated, quick, max_loss_pct)
     if cache is not None:
-        arrays: dict[str, Any] = {
-            "actuated": np.asarray(entries[1].actuated),
-            "costs": np.array([e.h2_cost for e in entries]),
-        }
-        for e in entries:
-            static = e.static_gain
-            arrays[e.name] = e.state_gain if static is None else static.K
+        arrays: dict[str, Any] = dict(data)  # numpy's stub types **kwds as allow_pickle
         with atomic_path(cache, suffix=".npz") as tmp:
             np.savez(tmp, **arrays)
-    return entries
+    return _entries_from_arrays(data)
 
 
 def _design(
     case_name: str, actuated: tuple[int, ...], quick: bool, max_loss_pct: float
-) -> tuple[SuiteEntry, ...]:
+) -> dict[str, NDArray[Any]]:
+    """The gains (by :data:`_DESIGNS` name), their H2 ``costs`` and the ``actuated`` machines."""
     lin = plant(case_name).lin
     dplant = design_plant(lin, config=DesignConfig())
     lqr = lqr_design(dplant, actuated=actuated)
@@ -216,19 +213,14 @@ def _design(
         ok = [d for d in path.designs if d.cost <= limit] or [h2]
         sparse = min(ok, key=lambda d: (d.links, d.cost))
     oracle = oracle_design(problem)
-    return (
-        SuiteEntry("LQR (full state)", "state", None, state_gain=np.asarray(lqr.K),
-                   actuated=tuple(actuated), h2_cost=float(lqr.cost)),
-        SuiteEntry("H2 PMU feedback", "static",
-                   StaticGain(h2.K, actuated=problem.actuated, name="H2 PMU feedback"),
-                   actuated=problem.actuated, h2_cost=float(h2.cost)),
-        SuiteEntry("sparse H2", "static",
-                   StaticGain(sparse.K, actuated=problem.actuated, name="sparse H2"),
-                   actuated=problem.actuated, h2_cost=float(sparse.cost)),
-        SuiteEntry("J(K) oracle", "static",
-                   StaticGain(oracle.K, actuated=problem.actuated, name="J(K) oracle"),
-                   actuated=problem.actuated, h2_cost=float(oracle.h2_cost)),
-    )  # fmt: skip
+    gains = (lqr.K, h2.K, sparse.K, oracle.K)
+    costs = (lqr.cost, h2.cost, sparse.cost, oracle.h2_cost)
+    data: dict[str, NDArray[Any]] = {
+        name: np.asarray(k) for (name, _), k in zip(_DESIGNS, gains, strict=True)
+    }
+    data["costs"] = np.array(costs, dtype=np.float64)
+    data["actuated"] = np.asarray(problem.actuated, dtype=np.int64)
+    return data
 
 
 def controller_suite(

@@ -112,3 +112,13 @@ def test_the_shipped_agent_is_the_paper_preset_run() -> None:
     assert k.shape == (3, 4, 19) and np.all(np.isfinite(k))
     # small enough to ship in the repository
     assert (folder / "checkpoint.pt").stat().st_size < 2_000_000
+
+
+def test_missing_shipped_agent_is_a_clear_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import drl.policy as policy_module
+
+    monkeypatch.setattr(policy_module, "SHIPPED_AGENT", tmp_path / "none")
+    with pytest.raises(FileNotFoundError, match="agent: the shipped checkpoint .* is missing"):
+        policy_module.shipped_agent_path()

@@ -189,6 +189,7 @@ def test_presets_and_config_round_trip() -> None:
         ({"learning_starts": 2000, "buffer_size": 1000}, "learning_starts: expected at most"),
         ({"batch_size": 64, "buffer_size": 40, "learning_starts": 32}, "batch_size: expected"),
         ({"exploration": "ou"}, "exploration: expected 'step' or 'episode'"),
+        ({"action_l2": -0.1}, "action_l2: expected a finite number >= 0"),
     ],
 )
 def test_config_errors_name_the_field(changes: dict[str, object], match: str) -> None:
