@@ -62,7 +62,7 @@ from drl.ddpg import (
 from drl.env import EnvConfig
 from drl.replay import PrioritizedReplay, RetrySet, beta_schedule
 from drl.vec_env import NewEnglandVecEnv
-from toolbox.atomic import atomic_path
+from toolbox.atomic import atomic_path, atomic_write_text
 
 __all__ = [
     "CHECKPOINT_NAME",
@@ -558,7 +558,7 @@ def train(
         run = _Learner(nets, buffer, RetrySet(config.retry_capacity), rng, rows=[])
         if state is not None:
             run.restore(state)
-        (out / CONFIG_NAME).write_text(json.dumps(config.to_dict(), indent=2) + "\n")
+        atomic_write_text(out / CONFIG_NAME, json.dumps(config.to_dict(), indent=2) + "\n")
         _write_rows(out / CURVE_NAME, run.rows, append=False)
         total_steps = config.episodes * config.env.max_steps
         last = config.episodes if stop_after is None else min(stop_after, config.episodes)
