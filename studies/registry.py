@@ -21,12 +21,12 @@ from studies.common import (
     one_blas_thread,
     write_result,
 )
-from studies.suite import use_design_cache
+from studies.suite import design_cache
 
 __all__ = ["DESIGN_CACHE_DIR", "STUDIES", "run_study", "study_module"]
 
 #: Folder of the report that keeps the controller designs between studies and runs
-#: (:func:`studies.suite.use_design_cache`).
+#: (:func:`studies.suite.design_cache`).
 DESIGN_CACHE_DIR = ".cache"
 
 #: ``iao study`` names and their modules, in the order of the report (the paper's order of
@@ -78,9 +78,9 @@ def run_study(name: str, context: StudyContext) -> StudyResult:
         With ``wall_s`` measured here (the study's own run and its writing).
     """
     module = study_module(name)
-    use_design_cache(Path(context.out_dir) / DESIGN_CACHE_DIR)
     start = time.perf_counter()
-    with one_blas_thread():  # small dense problems: one thread is faster and reproducible
+    # one BLAS thread: small dense problems run faster on one, and reproducibly
+    with design_cache(Path(context.out_dir) / DESIGN_CACHE_DIR), one_blas_thread():
         result: StudyResult = module.run(context)
     result = replace(result, wall_s=time.perf_counter() - start)
     write_result(result, context.folder(name))

@@ -30,6 +30,8 @@ from __future__ import annotations
 
 import hashlib
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -55,7 +57,7 @@ __all__ = [
     "SuiteEntry",
     "controller_suite",
     "plant",
-    "use_design_cache",
+    "design_cache",
 ]
 
 ControllerKind = Literal["none", "state", "static", "agent"]
@@ -132,19 +134,23 @@ _DESIGN_CACHE: list[Path] = []
 _CACHE_VERSION = 1
 
 
-def use_design_cache(folder: str | os.PathLike[str] | None) -> None:
-    """Keep the static designs in ``folder`` (``None``: in memory only).
+@contextmanager
+def design_cache(folder: str | os.PathLike[str]) -> Iterator[Path]:
+    """Keep the static designs in ``folder`` inside the ``with`` block.
 
     The designs (the sparse path above all) take tens of seconds; with a cache folder a
     design is made once and read back by later studies, processes and runs. Each file is
     keyed by a hash of the plant's matrices and the design settings, so a changed model or
-    setting never reads a stale design.
+    setting never reads a stale design. The previous setting (none: in memory only) is
+    restored on leaving the block.
     """
-    _DESIGN_CACHE.clear()
-    if folder is not None:
-        path = Path(folder)
-        path.mkdir(parents=True, exist_ok=True)
-        _DESIGN_CACHE.append(path)
+    path = Path(folder)
+    path.mkdir(parents=True, exist_ok=True)
+    _DESIGN_CACHE.append(path)
+    try:
+        yield path
+    finally:
+        _DESIGN_CACHE.pop()
 
 
 def _cache_file(case_name: str, actuated: tuple[int, ...], quick: bool, loss: float) -> Path | None:
@@ -155,7 +161,7 @@ def _cache_file(case_name: str, actuated: tuple[int, ...], quick: bool, loss: fl
     for arr in (lin.A, lin.B_vref, lin.B_pm, lin.C):
         h.update(np.ascontiguousarray(arr).tobytes())
     h.update(repr((_CACHE_VERSION, case_name, actuated, quick, loss)).encode())
-    return _DESIGN_CACHE[0] / f"designs-{h.hexdigest()[:16]}.npz"
+    return _DESIGN_CACHE[-1] / f"designs-{h.hexdigest()[:16]}.npz"
 
 
 #: The static designs of the suite, in table order: name and kind.

@@ -103,20 +103,18 @@ def test_report_keeps_finished_studies_when_one_fails(
 def test_design_cache_round_trip(tmp_path: Path) -> None:
     from studies import suite
 
-    suite.use_design_cache(tmp_path)
-    try:
+    with suite.design_cache(tmp_path):
         suite._static_designs.cache_clear()
         made = suite.controller_suite(quick=True, include_agent=False)
         files = list(tmp_path.glob("designs-*.npz"))
         assert len(files) == 1
         suite._static_designs.cache_clear()
         read = suite.controller_suite(quick=True, include_agent=False)
-        assert [e.name for e in read] == [e.name for e in made]
-        for a, b in zip(made, read, strict=True):
-            assert a.kind == b.kind and a.h2_cost == b.h2_cost and a.actuated == b.actuated
-            ga = a.state_gain if a.static_gain is None else a.static_gain.K
-            gb = b.state_gain if b.static_gain is None else b.static_gain.K
-            if ga is not None:
-                np.testing.assert_array_equal(ga, gb)
-    finally:
-        suite.use_design_cache(None)
+    assert not suite._DESIGN_CACHE  # the setting is restored on leaving the block
+    assert [e.name for e in read] == [e.name for e in made]
+    for a, b in zip(made, read, strict=True):
+        assert a.kind == b.kind and a.h2_cost == b.h2_cost and a.actuated == b.actuated
+        ga = a.state_gain if a.static_gain is None else a.static_gain.K
+        gb = b.state_gain if b.static_gain is None else b.static_gain.K
+        if ga is not None:
+            np.testing.assert_array_equal(ga, gb)

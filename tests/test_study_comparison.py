@@ -16,8 +16,8 @@ from studies.common import (
     StudyError,
     StudyResult,
     finite_frame,
-    write_result,
 )
+from studies.registry import run_study
 from studies.suite import controller_suite, plant
 from toolbox.closedloop import evaluate_linear, ringdown_states
 from toolbox.modal import mode_table
@@ -33,8 +33,7 @@ def out_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def result(out_dir: Path) -> StudyResult:
     ctx = StudyContext(out_dir=out_dir, quick=True, executor=Executor("serial"))
-    res = comparison.run(ctx)
-    write_result(res, ctx.folder(comparison.NAME))
+    res = run_study(comparison.NAME, ctx)  # run, write its files, as `iao study`
     return res
 
 

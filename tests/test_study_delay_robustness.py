@@ -16,8 +16,8 @@ from studies.common import (
     StudyError,
     StudyResult,
     finite_frame,
-    write_result,
 )
+from studies.registry import run_study
 from studies.suite import controller_suite, plant
 from toolbox.closedloop import ringdown_states
 
@@ -35,8 +35,7 @@ def out(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def result(out: Path) -> StudyResult:
     ctx = StudyContext(out_dir=out, quick=True, executor=Executor("serial"))
-    res = dr.run(ctx)
-    write_result(res, ctx.folder(dr.NAME))
+    res = run_study(dr.NAME, ctx)  # run, write its files, as `iao study`
     return res
 
 

@@ -15,8 +15,8 @@ from studies.common import (
     StudyError,
     StudyResult,
     finite_frame,
-    write_result,
 )
+from studies.registry import run_study
 from studies.suite import plant
 from toolbox.closedloop import ringdown_states
 from toolbox.modal import mode_table
@@ -33,8 +33,7 @@ def out(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def result(out: Path) -> StudyResult:
     ctx = StudyContext(out_dir=out, quick=True, executor=Executor("serial"))
-    res = dmd.run(ctx)
-    write_result(res, ctx.folder(dmd.NAME))
+    res = run_study(dmd.NAME, ctx)  # run, write its files, as `iao study`
     return res
 
 

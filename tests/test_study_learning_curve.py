@@ -19,8 +19,8 @@ from studies.common import (
     StudyError,
     StudyResult,
     finite_frame,
-    write_result,
 )
+from studies.registry import run_study
 
 
 @pytest.fixture(scope="module")
@@ -35,8 +35,7 @@ def ctx(out: Path) -> StudyContext:
 
 @pytest.fixture(scope="module")
 def result(ctx: StudyContext) -> StudyResult:
-    res = lc.run(ctx)
-    write_result(res, ctx.folder(lc.NAME))
+    res = run_study(lc.NAME, ctx)  # run, write its files, as `iao study`
     return res
 
 

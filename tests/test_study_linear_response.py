@@ -15,8 +15,8 @@ from studies.common import (
     StudyError,
     StudyResult,
     finite_frame,
-    write_result,
 )
+from studies.registry import run_study
 from studies.suite import SuiteEntry, plant
 from toolbox.closedloop import EvaluationConfig, ringdown_states
 
@@ -32,8 +32,7 @@ def out(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def result(out: Path) -> StudyResult:
     ctx = StudyContext(out_dir=out, quick=True, executor=Executor("serial"))
-    res = lr.run(ctx)
-    write_result(res, ctx.folder(lr.NAME))
+    res = run_study(lr.NAME, ctx)  # run, write its files, as `iao study`
     return res
 
 

@@ -15,8 +15,8 @@ from studies.common import (
     StudyError,
     StudyResult,
     finite_frame,
-    write_result,
 )
+from studies.registry import run_study
 from toolbox.participation import PAPER_GENERATORS
 
 
@@ -28,8 +28,7 @@ def out(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def result(out: Path) -> StudyResult:
     ctx = StudyContext(out_dir=out, quick=True, executor=Executor("serial"))
-    res = modes.run(ctx)
-    write_result(res, ctx.folder(modes.NAME))
+    res = run_study(modes.NAME, ctx)  # run, write its files, as `iao study`
     return res
 
 

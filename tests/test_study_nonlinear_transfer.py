@@ -16,8 +16,8 @@ from studies.common import (
     StudyError,
     StudyResult,
     finite_frame,
-    write_result,
 )
+from studies.registry import run_study
 from studies.suite import controller_suite
 
 PMU_CONTROLLERS = {"PSS only", "H2 PMU feedback", "sparse H2", "J(K) oracle", "DDPG",
@@ -32,8 +32,7 @@ def out(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def result(out: Path) -> StudyResult:
     ctx = StudyContext(out_dir=out, quick=True, executor=Executor("serial"))
-    res = nt.run(ctx)
-    write_result(res, ctx.folder(nt.NAME))
+    res = run_study(nt.NAME, ctx)  # run, write its files, as `iao study`
     return res
 
 

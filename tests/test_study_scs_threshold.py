@@ -16,8 +16,8 @@ from studies.common import (
     StudyError,
     StudyResult,
     finite_frame,
-    write_result,
 )
+from studies.registry import run_study
 from studies.suite import PAPER_SCS_THRESHOLD, plant
 from toolbox.closedloop import ringdown_states
 
@@ -34,8 +34,7 @@ def ctx(out: Path) -> StudyContext:
 
 @pytest.fixture(scope="module")
 def result(ctx: StudyContext) -> StudyResult:
-    res = scs.run(ctx)
-    write_result(res, ctx.folder(scs.NAME))
+    res = run_study(scs.NAME, ctx)  # run, write its files, as `iao study`
     return res
 
 
