@@ -1,0 +1,355 @@
+"""PST data-file reader: the MATLAB subset, the conversion to a case, refusals and the CLI."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from studies.cli import main
+from toolbox.case import CaseDataError, load_case
+from toolbox.pst_import import (
+    DROPPABLE,
+    PstImportError,
+    PstSyntaxError,
+    UnsupportedPstDataError,
+    block_inventory,
+    import_pst,
+    pst_to_case,
+    read_pst_file,
+    read_pst_text,
+    write_case_folder,
+)
+from toolbox.scenario import BusFault, LineTrip, LoadStep, load_scenario
+
+PST = Path(__file__).parent / "data" / "pst"
+TABLES = ("bus", "line", "machine", "exciter")
+
+# A three-bus, two-machine PST file: gen 1 on the swing bus 1, gen 2 on the PV bus 2, a load at 3.
+SMALL = """% small test system
+basmva = 100;
+bus = [ 1 1.04 0 0 0 0 0 0 0 1 99 -99 1 0 0;
+        2 1.02 0 1.0 0 0 0 0 0 2 99 -99 1 0 0;
+        3 1.00 0 0 0 1.5 0.5 0 0 3 0 0 1 0 0];
+line = [1 3 0.01 0.1 0.02 0 0 0 0 0;
+        2 3 0.01 0.1 0.02 0 0 0 0 0];
+mac_con = [1 1 100 0.1 0.0 1.8 0.3 0 8 0 1.7 0.3 0 0.4 0 6.5 0 0 1 0 0;
+           2 2 100 0.1 0.0 1.8 0.3 0 8 0 1.7 0.3 0 0.4 0 6.5 0 0 2 0 0];
+exc_con = [1 1 0 50 0.05 0 0 5 -5 1 0.5 3 0.1 4 0.3 0 0.05];
+"""
+
+
+def small(extra: str = "") -> str:
+    return SMALL + extra
+
+
+# ------------------------------------------------------------------------------ datane.m
+
+
+def test_datane_imports_to_exactly_the_packaged_new_england_tables() -> None:
+    imported = import_pst(PST / "datane.m", name="new-england")
+    packaged = load_case("new-england")
+    for table in TABLES:
+        assert getattr(imported.case, table) == getattr(packaged, table), table
+    assert imported.case.pss is None and packaged.pss is None
+    assert (imported.case.base_mva, imported.case.base_freq_hz) == (100.0, 60.0)
+    assert imported.case.title == "data for New England Test case"
+    assert imported.dropped == ()
+
+
+def test_datane_sw_con_is_the_packaged_pst_datane_scenario() -> None:
+    scenario = import_pst(PST / "datane.m").scenario
+    packaged = load_scenario("pst-datane")
+    assert scenario is not None
+    assert scenario.events == packaged.events
+    assert scenario.t_end_s == packaged.t_end_s == 5.0
+    assert scenario.name == "datane-sw_con"
+
+
+def test_case_folder_round_trip(tmp_path: Path) -> None:
+    imported = import_pst(PST / "datane.m", name="ne-imported")
+    folder = write_case_folder(imported, tmp_path / "ne")
+    loaded = load_case(folder)
+    packaged = load_case("new-england")
+    assert loaded.name == "ne-imported"
+    for table in TABLES:
+        assert getattr(loaded, table) == getattr(packaged, table), table
+    scenario = load_scenario(folder / "sw_con.toml", case=loaded)
+    assert scenario.events == load_scenario("pst-datane").events
+
+
+def test_datane_skipped_statements_are_listed() -> None:
+    pst = read_pst_file(PST / "datane.m")
+    assert [s.split(":")[0] for s in pst.skipped] == ["line 3", "line 157"]
+    assert "disp('New England data')" in pst.skipped[0]
+    assert len(pst.sha256) == 64
+
+
+# ------------------------------------------------------------------------------ MATLAB subset
+
+
+def test_matrix_sign_rules_follow_matlab() -> None:
+    pst = read_pst_text("a = [1 -2]; b = [1 - 2]; c = [1 , -2]; d = [1 -2*3 +4]; e = [(1) -1];")
+    assert pst.block("a").tolist() == [[1.0, -2.0]]
+    assert pst.block("b").tolist() == [[-1.0]]
+    assert pst.block("c").tolist() == [[1.0, -2.0]]
+    assert pst.block("d").tolist() == [[1.0, -6.0, 4.0]]
+    assert pst.block("e").tolist() == [[1.0, -1.0]]
+
+
+def test_scalars_expressions_continuations_and_comments() -> None:
+    text = """k = 2;  % a scalar
+t = k^2/8;
+m = [ k*3  .5e1 ...  continued; this is a comment after ...
+      1D-1 ;   % row ends; with a ; in the comment
+      -k (k+1)*2 0 ];
+disp('50% loads; not a comment')
+n = [];
+"""
+    pst = read_pst_text(text)
+    assert float(pst.block("t")[0, 0]) == 0.5
+    assert pst.block("m").tolist() == [[6.0, 5.0, 0.1], [-2.0, 6.0, 0.0]]
+    assert pst.block("n").shape == (0, 0)
+    assert pst.skipped == ("line 6: disp('50% loads; not a comment')",)
+    assert pst.title == ""  # a trailing comment is not the title line
+
+
+def test_if_blocks_and_indexed_assignments() -> None:
+    text = """flag = false;
+m = [1 2; 3 4];
+if ~flag
+  m(:, 2) = 0;
+elseif flag
+  m(1, 1) = 9;
+else
+  m(1, 1) = 7;
+end
+if flag
+  m(2, 1) = 5;
+else
+  m(2, 1) = 8;
+end
+v = [1 2 3]';
+"""
+    pst = read_pst_text(text)
+    assert pst.block("m").tolist() == [[1.0, 0.0], [8.0, 0.0]]
+    assert pst.block("v").tolist() == [[1.0], [2.0], [3.0]]
+
+
+def test_hiskens_file_expressions_scalars_and_if_block() -> None:
+    pst = read_pst_file(PST / "datane_hiskens.m")
+    tg = pst.block("tg_con")
+    assert tg.shape == (10, 10)
+    # 0.50*20.0 and 0.00*20.0 in the file; gov_flag = true keeps the gains.
+    assert tg[:4, 3].tolist() == [10.0, 0.0, 0.0, 20.0]
+    assert pst.block("sw_con")[1].tolist() == [1.0, 16.0, 17.0, 0.0, 0.0, 7.0, 0.002]
+    assert pst.block("mac_con").shape == (10, 21)
+
+
+def test_syntax_errors_name_the_block_and_line() -> None:
+    with pytest.raises(PstSyntaxError, match=r"line 1: cannot evaluate the assignment of 'bus'"):
+        read_pst_text("bus = zeros(3, 15);")
+    different = r"'line'.*rows of different lengths \(row 1: 2, row 2: 3"
+    with pytest.raises(PstSyntaxError, match=different):
+        read_pst_text("line = [1 2;\n 3 4 5];")
+    with pytest.raises(PstSyntaxError, match=r"unknown name 'kv'"):
+        read_pst_text("bus = [1 kv];")
+    with pytest.raises(PstSyntaxError, match="not closed by 'end'"):
+        read_pst_text("if 1\n a = 1;")
+    with pytest.raises(PstSyntaxError, match="'else' without an open 'if'"):
+        read_pst_text("else\n")
+    with pytest.raises(PstSyntaxError, match=r"cannot evaluate the condition 'length\(x\) < 3'"):
+        read_pst_text("if length(x) < 3\n a = 1;\nend")
+    with pytest.raises(PstSyntaxError, match=r"index '5' outside 1..2"):
+        read_pst_text("sw_con = [1 2; 3 4];\nsw_con(5, 1) = 0;")
+    with pytest.raises(PstSyntaxError, match="before it is assigned"):
+        read_pst_text("tg_con(1, 1) = 0;")
+
+
+def test_unknown_function_outside_the_data_blocks_is_skipped() -> None:
+    pst = read_pst_text("ibus_con = zeros(3, 1); clear all")
+    assert pst.skipped == ("line 1: ibus_con = zeros(3, 1)", "line 1: clear all")
+    assert "ibus_con" not in pst.matrices
+
+
+def test_missing_file() -> None:
+    with pytest.raises(PstImportError, match="cannot read the PST data file"):
+        read_pst_file(PST / "no_such_file.m")
+
+
+# ------------------------------------------------------------------------------ conversion
+
+
+def test_small_file_converts_with_pss_and_base() -> None:
+    text = small("pss_con = [1 2 20 10 0.15 0.05 0.15 0.05 0.2 -0.2]; sys_freq = 50;")
+    second = "exc_con = [2 2 0 50 0.05 0 0 5 -5 1 0.5 3 0.1 4 0.3 0 0.05;\n"
+    text = text.replace("exc_con = [", second)
+    imported = pst_to_case(read_pst_text(text), name="small")
+    case = imported.case
+    assert (case.n_bus, case.n_line, case.n_mac, case.n_exc) == (3, 2, 2, 2)
+    assert case.base_freq_hz == 50.0
+    assert case.pss is not None and case.pss.gen.tolist() == [2]
+    assert case.pss.gain.tolist() == [20.0] and case.pss.td2_s.tolist() == [0.05]
+    assert case.machine.p_fraction.tolist() == [1.0, 1.0]
+    assert imported.scenario is None
+
+
+def test_short_blocks_are_padded_with_pst_defaults() -> None:
+    text = SMALL.replace(" 99 -99 1 0 0;", " 99 -99;").replace("3 0 0 1 0 0]", "3 0 0]")
+    text = text.replace("0.02 0 0 0 0 0", "0.02 0 0")
+    pst = read_pst_text(text)
+    assert pst.block("bus").shape[1] == 12 and pst.block("line").shape[1] == 7
+    case = pst_to_case(pst, name="short").case
+    assert case.bus.base_kv.tolist() == [0.0, 0.0, 0.0]
+    assert case.line.tap_step.tolist() == [0.0, 0.0]
+
+
+def test_sw_con_line_trip_load_loss_and_no_event() -> None:
+    rows = (
+        "0 0 0 0 0 0 0.01; 0.5 1 3 0 0 {kind} 0.01; 0.6 0 0 0 0 0 0; 0.7 0 0 0 0 0 0; 4 0 0 0 0 0 0"
+    )
+    trip = pst_to_case(read_pst_text(small(f"sw_con = [{rows.format(kind=4)}];")), name="s")
+    assert trip.scenario is not None
+    assert trip.scenario.events == (LineTrip(t_s=0.5, from_bus=1, to_bus=3),)
+    assert trip.scenario.t_end_s == 4.0
+    loss_rows = rows.replace("0.5 1 3", "0.5 3 0").format(kind=5)
+    loss = pst_to_case(read_pst_text(small(f"sw_con = [{loss_rows}];")), name="s")
+    assert loss.scenario is not None
+    assert loss.scenario.events == (LoadStep(t_s=0.5, bus=3, dp_pu=-1.5, dq_pu=-0.5),)
+    nothing = pst_to_case(read_pst_text(small(f"sw_con = [{rows.format(kind=6)}];")), name="s")
+    assert nothing.scenario is None
+    fault = pst_to_case(read_pst_text(small(f"sw_con = [{rows.format(kind=0)}];")), name="s")
+    assert fault.scenario is not None and fault.scenario.events[0] == BusFault(t_s=0.5, bus=1)
+
+
+def test_sw_con_refusals() -> None:
+    rows = (
+        "0 0 0 0 0 0 0.01; 0.5 {bus} 3 0 0 {kind} 0.01; "
+        "0.6 0 0 0 0 0 0; 0.7 0 0 0 0 0 0; 4 0 0 0 0 0 0"
+    )
+    line_to_ground = r"sw_con row 2: event type 1 \(line-to-ground"
+    with pytest.raises(UnsupportedPstDataError, match=line_to_ground):
+        pst_to_case(read_pst_text(small(f"sw_con = [{rows.format(bus=1, kind=1)}];")), name="s")
+    with pytest.raises(PstImportError, match=r"sw_con: .*bus 9"):
+        pst_to_case(read_pst_text(small(f"sw_con = [{rows.format(bus=9, kind=0)}];")), name="s")
+    with pytest.raises(PstImportError, match=r"sw_con: expected at least 2 rows"):
+        pst_to_case(read_pst_text(small("sw_con = [0 0 0 0 0 0 0.01];")), name="s")
+    dropped = pst_to_case(
+        read_pst_text(small(f"sw_con = [{rows.format(bus=1, kind=1)}];")), name="s", drop=["sw_con"]
+    )
+    assert dropped.scenario is None and dropped.dropped == (f"sw_con: {DROPPABLE['sw_con']}",)
+
+
+def test_two_area_file_is_refused_with_every_row_named() -> None:
+    with pytest.raises(UnsupportedPstDataError, match="smpexc") as info:
+        import_pst(PST / "d2asbeg.m", name="two-area")
+    problems = info.value.problems
+    assert len(problems) == 5
+    assert problems[0].startswith("mac_con rows 1, 2, 3, 4 (machines 1, 2, 3, 4): x''_d != 0")
+    assert problems[1].startswith("mac_con rows 1, 2, 3, 4 (machines 1, 2, 3, 4): x'_q != x'_d")
+    assert problems[2].startswith("tg_con rows 1-4 (generators 1, 2, 3, 4)")
+    assert problems[3].startswith("load_con rows 1, 2 (buses 4, 14)")
+    assert problems[4].startswith("exc_con rows 1, 2, 3, 4 (generators 1, 2, 3, 4): type 0")
+
+
+def test_drop_removes_only_what_it_names() -> None:
+    with pytest.raises(UnsupportedPstDataError) as info:
+        import_pst(PST / "d2asbeg.m", drop=["subtransient", "tg_con", "load_con"])
+    # The two-axis interface (x'_q = x'_d) and the exciter type cannot be dropped.
+    problems = info.value.problems
+    assert len(problems) == 2
+    assert problems[0].split(": ")[1].startswith("x'_q != x'_d")
+    assert problems[1].split(": ")[1].startswith("type 0, simple exciter (PST smpexc)")
+
+
+def test_drop_governors_and_load_shares_on_a_small_file() -> None:
+    text = small(
+        "tg_con = [1 1 1 25 1 0.1 0.5 0 1.25 5];\nload_con = [3 0 0 .5 0];\nmac_con(2, 8) = 0.25;"
+    )
+    with pytest.raises(UnsupportedPstDataError, match=r"mac_con rows 2 \(machines 2\)") as info:
+        pst_to_case(read_pst_text(text), name="s")
+    assert len(info.value.problems) == 3
+    imported = pst_to_case(
+        read_pst_text(text), name="s", drop=["tg_con", "load_con", "subtransient"]
+    )
+    assert imported.case.machine.xd_dprime_pu.tolist() == [0.0, 0.0]
+    assert [d.split(":")[0] for d in imported.dropped] == ["load_con", "subtransient", "tg_con"]
+    assert "Dropped on import (explicit opt-in): load_con" in imported.notes
+
+
+def test_impedance_only_load_con_is_accepted() -> None:
+    imported = pst_to_case(read_pst_text(small("load_con = [3 0 0 0 0];")), name="s")
+    assert imported.case.n_bus == 3
+
+
+def test_other_refusals() -> None:
+    pst = read_pst_text(small("pss_con = [2 1 20 10 0.15 0.05 0.15 0.05 0.2 -0.2];"))
+    with pytest.raises(UnsupportedPstDataError, match=r"pss_con rows 1 \(generators 1\): types 2"):
+        pst_to_case(pst, name="s")
+    with pytest.raises(UnsupportedPstDataError, match=r"svc_con rows 1-1: static VAR"):
+        pst_to_case(read_pst_text(small("svc_con = [1 3 100 1 -1 10 0.05];")), name="s")
+    em = SMALL.replace("1 1 100 0.1 0.0 1.8", "1 1 100 0.1 0.0 0")
+    with pytest.raises(UnsupportedPstDataError, match=r"mac_con rows 1 \(machines 1\): x_d = 0"):
+        pst_to_case(read_pst_text(em), name="s")
+    with pytest.raises(PstImportError, match="drop: expected names among .* got unknown exc_con"):
+        pst_to_case(read_pst_text(SMALL), name="s", drop=["exc_con"])
+    with pytest.raises(PstImportError, match="expected a non-empty 'line' block"):
+        pst_to_case(read_pst_text(SMALL.replace("line = [", "x = [")), name="s")
+    with pytest.raises(PstImportError, match="'mac_con': expected at least 16 columns, got 3"):
+        pst_to_case(read_pst_text(small("mac_con = [1 1 100];")), name="s")
+    with pytest.raises(PstImportError, match="'basmva': expected a positive scalar"):
+        pst_to_case(read_pst_text(small("basmva = -1;")), name="s")
+    with pytest.raises(CaseDataError, match=r"exciter table, row 1 .*field 'gen'"):
+        pst_to_case(read_pst_text(SMALL.replace("exc_con = [1 1", "exc_con = [1 7")), name="s")
+
+
+def test_write_case_folder_refuses_a_file(tmp_path: Path) -> None:
+    imported = pst_to_case(read_pst_text(SMALL), name="s")
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(PstImportError, match="out: expected a folder"):
+        write_case_folder(imported, tmp_path / "f")
+
+
+def test_block_inventory_of_the_68_bus_file() -> None:
+    inventory = block_inventory(read_pst_file(PST / "data16m.m"))
+    assert inventory["mac_con"].startswith("16 rows: mac_sub (machines 1, 2, 3")
+    assert inventory["exc_con"].startswith("16 rows: type 0 smpexc")
+    assert inventory["bus"] == "68 rows x 12 columns"
+    assert inventory["line"] == "86 rows x 7 columns"
+    assert inventory["pss_con"] == "12 rows x 10 columns"
+    assert inventory["ind_con"] == "29 rows x 15 columns"
+
+
+# ------------------------------------------------------------------------------ CLI
+
+
+def test_cli_case_import(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "ne"
+    assert main(["case", "import", str(PST / "datane.m"), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "datane: 39 buses, 46 lines, 10 machines, 9 exciters, 0 PSS" in printed
+    assert load_case(out).machine == load_case("new-england").machine
+    assert (out / "sw_con.toml").is_file()
+
+
+def test_cli_case_import_errors_and_inventory(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["case", "import", str(PST / "d2asbeg.m"), "--out", str(tmp_path / "x")]) == 2
+    assert "exc_con rows 1, 2, 3, 4" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+    assert main(["case", "import", str(PST / "datane.m")]) == 2
+    assert "--out: expected an output folder" in capsys.readouterr().err
+    assert main(["case", "import", str(PST / "d2asbeg.m"), "--inventory"]) == 0
+    assert "exc_con: 4 rows: type 0 smpexc (generators 1, 2, 3, 4)" in capsys.readouterr().out
+
+
+def test_cli_drop_option(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    source = tmp_path / "small_tg.m"
+    source.write_text(small("tg_con = [1 1 1 25 1 0.1 0.5 0 1.25 5];"))
+    out = tmp_path / "case"
+    assert main(["case", "import", str(source), "--out", str(out), "--drop", "tg_con"]) == 0
+    assert "dropped tg_con: turbine-governors removed" in capsys.readouterr().out
+    assert load_case(out).name == "small-tg"
+    assert np.array_equal(load_case(out).machine.h_s, [6.5, 6.5])
