@@ -35,7 +35,9 @@ def cmd_import(args: argparse.Namespace) -> int:
         raise ValueError("--out: expected an output folder (or --inventory), got none")
     name = args.name if args.name is not None else args.file.rsplit("/", 1)[-1].removesuffix(".m")
     drop = [d.strip() for d in args.drop.split(",") if d.strip()] if args.drop else []
-    imported = pst_to_case(pst, name=name.replace("_", "-"), title=args.title, drop=drop)
+    imported = pst_to_case(
+        pst, name=name.replace("_", "-"), title=args.title, source=args.source, drop=drop
+    )
     folder = write_case_folder(imported, args.out)
     case = imported.case
     print(
@@ -59,6 +61,9 @@ def add_import_parser(case_subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="output case folder")
     p.add_argument("--name", default=None, help="case name (default: the file name)")
     p.add_argument("--title", default=None, help="case title (default: the file's first comment)")
+    p.add_argument(
+        "--source", default=None, help="where the data comes from (default: file name, sha256)"
+    )
     p.add_argument(
         "--drop",
         default=None,

@@ -11,6 +11,7 @@ from studies.cli import main
 from toolbox.case import CaseDataError, load_case
 from toolbox.pst_import import (
     DROPPABLE,
+    SMPEXC_TF_S,
     PstImportError,
     PstSyntaxError,
     UnsupportedPstDataError,
@@ -241,26 +242,44 @@ def test_sw_con_refusals() -> None:
     assert dropped.scenario is None and dropped.dropped == (f"sw_con: {DROPPABLE['sw_con']}",)
 
 
-def test_two_area_file_is_refused_with_every_row_named() -> None:
-    with pytest.raises(UnsupportedPstDataError, match="smpexc") as info:
+def test_two_area_subtransient_file_is_refused_with_every_row_named() -> None:
+    with pytest.raises(UnsupportedPstDataError, match="mac_sub") as info:
         import_pst(PST / "d2asbeg.m", name="two-area")
     problems = info.value.problems
-    assert len(problems) == 5
+    assert len(problems) == 4
     assert problems[0].startswith("mac_con rows 1, 2, 3, 4 (machines 1, 2, 3, 4): x''_d != 0")
     assert problems[1].startswith("mac_con rows 1, 2, 3, 4 (machines 1, 2, 3, 4): x'_q != x'_d")
     assert problems[2].startswith("tg_con rows 1-4 (generators 1, 2, 3, 4)")
     assert problems[3].startswith("load_con rows 1, 2 (buses 4, 14)")
-    assert problems[4].startswith("exc_con rows 1, 2, 3, 4 (generators 1, 2, 3, 4): type 0")
 
 
 def test_drop_removes_only_what_it_names() -> None:
     with pytest.raises(UnsupportedPstDataError) as info:
         import_pst(PST / "d2asbeg.m", drop=["subtransient", "tg_con", "load_con"])
-    # The two-axis interface (x'_q = x'_d) and the exciter type cannot be dropped.
-    problems = info.value.problems
-    assert len(problems) == 2
-    assert problems[0].split(": ")[1].startswith("x'_q != x'_d")
-    assert problems[1].split(": ")[1].startswith("type 0, simple exciter (PST smpexc)")
+    # The two-axis interface (x'_q = x'_d) cannot be dropped.
+    assert len(info.value.problems) == 1
+    assert info.value.problems[0].split(": ")[1].startswith("x'_q != x'_d")
+
+
+def test_simple_exciters_become_their_exact_dc1_form() -> None:
+    imported = import_pst(PST / "d2atra.m", drop=["tg_con"])
+    exc = imported.case.exciter
+    assert exc.exc_type.tolist() == [1, 1, 1, 1]
+    assert exc.tr_s.tolist() == [0.01] * 4 and exc.ka.tolist() == [200.0] * 4
+    assert exc.ta_s.tolist() == [0.0] * 4 and exc.tb_s.tolist() == [0.0] * 4
+    assert exc.vr_max_pu.tolist() == [5.0] * 4 and exc.vr_min_pu.tolist() == [-5.0] * 4
+    assert exc.ke.tolist() == [1.0] * 4 and exc.te_s.tolist() == [0.0] * 4
+    assert exc.kf.tolist() == [0.0] * 4 and exc.tf_s.tolist() == [SMPEXC_TF_S] * 4
+    assert exc.se_e1.tolist() == exc.se_e2.tolist() == [0.0] * 4
+    assert "PST simple exciters (smpexc, type 0) written in their exact DC1 form" in imported.notes
+
+
+def test_unknown_exciter_type_is_refused() -> None:
+    with pytest.raises(UnsupportedPstDataError, match=r"exc_con rows 1 \(generators 1\): type 3"):
+        pst_to_case(read_pst_text(SMALL.replace("exc_con = [1 1", "exc_con = [3 1")), name="s")
+    short = "exc_con = [1 1 0 50 0.05 0 0 5 -5];"
+    with pytest.raises(PstImportError, match=r"at least 17 columns for the DC exciters \(rows 1\)"):
+        pst_to_case(read_pst_text(SMALL + short), name="s")
 
 
 def test_drop_governors_and_load_shares_on_a_small_file() -> None:
@@ -337,7 +356,7 @@ def test_cli_case_import_errors_and_inventory(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     assert main(["case", "import", str(PST / "d2asbeg.m"), "--out", str(tmp_path / "x")]) == 2
-    assert "exc_con rows 1, 2, 3, 4" in capsys.readouterr().err
+    assert "load_con rows 1, 2 (buses 4, 14)" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
     assert main(["case", "import", str(PST / "datane.m")]) == 2
     assert "--out: expected an output folder" in capsys.readouterr().err

@@ -767,7 +767,7 @@ def available_cases() -> tuple[str, ...]:
     Examples
     --------
     >>> available_cases()
-    ('new-england',)
+    ('new-england', 'two-area')
     """
     return tuple(
         sorted(

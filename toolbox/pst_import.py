@@ -26,13 +26,20 @@ into a validated :class:`Case` and the switching sequence ``sw_con`` into a
 :class:`UnsupportedPstDataError` that lists every offending row: a machine with subtransient data
 (PST ``mac_sub``, ``x''_d != 0``), a classical machine (``mac_em``, ``x_d = 0``), a machine with
 ``x'_q != x'_d`` (the two-axis network interface needs them equal), an exciter other than IEEE
-DC1/DC2 (PST ``exc_con`` type 0 ``smpexc``, type 3 ``exc_st3``, ...), a PSS other than speed
+DC1/DC2 and the simple exciter (PST ``exc_con`` type 3 ``exc_st3``, ...), a PSS other than speed
 input, turbine-governors (``tg_con``), non-impedance loads (``load_con`` rows with a constant-power
 or constant-current share), any other non-empty dynamic block (induction motors ``ind_con``, SVC
 ``svc_con``, HVDC ``dcsp_con``, load modulation ``lmod_con``, ...) and sw_con events other than a
 three-phase fault (types 0), a line trip (4), a load loss (5) or nothing (6). An explicit opt-in,
 ``drop=``, removes named blocks the user accepts to lose (see :data:`DROPPABLE`); what was
 dropped is written into the case's ``notes``.
+
+**Simple exciters** (``exc_con`` type 0, PST ``smpexc``: transducer, lead-lag and a limited
+amplifier) are written in their exact DC1 form (``exc_type`` 1 with ``T_E = 0`` so that
+``E_fd = V_R``, ``K_F = 0``, no saturation; see :func:`_exciter_rows`), and the notes say so. One
+PST quirk is not copied: where ``T_A = 0`` PST feeds the machine the *unlimited* ``K_A err`` (its
+``smpexc`` limits only the stored ``E_fd``), while the toolbox limits ``E_fd`` to the ceiling the
+data give; small-signal results are the same, large-disturbance ones may differ.
 
 Column conventions (PST 3, as :mod:`toolbox.case` documents them): ``bus`` columns 1-15 (a
 missing column 13, the base kV, is 0, and missing columns 14-15, the voltage limits, are 0 = "not
@@ -91,6 +98,7 @@ from toolbox.scenario import (
 __all__ = [
     "CONVERTED_BLOCKS",
     "DROPPABLE",
+    "SMPEXC_TF_S",
     "PstFile",
     "PstImport",
     "PstImportError",
@@ -738,7 +746,6 @@ def _machine_problems(mac: FloatArray) -> list[str]:
 
 
 _EXCITER_TYPES: Mapping[int, str] = {
-    0: "simple exciter (PST smpexc)",
     3: "static exciter IEEE ST3 (PST exc_st3)",
     4: "IEEE AC4 / extended (PST exc_ac4 or later)",
 }
@@ -746,15 +753,47 @@ _EXCITER_TYPES: Mapping[int, str] = {
 
 def _exciter_problems(exc: FloatArray) -> list[str]:
     problems = []
-    bad = np.flatnonzero(~np.isin(exc[:, 0], (1, 2)))
+    bad = np.flatnonzero(~np.isin(exc[:, 0], (0, 1, 2)))
     for kind in sorted({int(v) for v in exc[bad, 0]}):
         rows = bad[exc[bad, 0] == kind]
         what = _EXCITER_TYPES.get(kind, "an unknown type")
         problems.append(
             f"exc_con rows {_int_list(rows + 1)} (generators {_int_list(exc[rows, 1])}): type "
-            f"{kind}, {what}; the toolbox models IEEE DC1/DC2 (types 1, 2, PST exc_dc12) only"
+            f"{kind}, {what}; the toolbox models IEEE DC1/DC2 (types 1, 2, PST exc_dc12) and the "
+            "simple exciter (type 0, PST smpexc, in its DC1 form) only"
         )
     return problems
+
+
+#: T_F given to a simple exciter in its DC1 form (s): with K_F = 0 the rate-feedback state it
+#: sets is decoupled (one real eigenvalue at -1/T_F) and changes nothing else.
+SMPEXC_TF_S = 1.0
+
+
+def _exciter_rows(exc_block: FloatArray, *, where: str) -> FloatArray:
+    """exc_con in the exc_dc12 layout (17 columns), simple exciters (type 0) in their DC1 form.
+
+    PST's ``smpexc`` is ``E_fd = K_A / (1 + s T_A) (1 + s T_C) / (1 + s T_B) (V_ref - V_TR)``
+    with ``E_fd`` limited to columns 8-9 and the transducer ``1 / (1 + s T_R)``; the DC1 model
+    with ``T_E = 0`` (so ``E_fd = V_R``), ``K_F = 0`` and no saturation has the same equations,
+    with ``V_R`` limited to the same columns.
+    """
+    if exc_block.size == 0:
+        return np.zeros((0, 17))
+    _rows(exc_block, name="exc_con", min_cols=9, where=where)
+    dc = np.flatnonzero(exc_block[:, 0] != 0)
+    if dc.size and exc_block.shape[1] < 17:
+        raise PstImportError(
+            f"{where}: block 'exc_con': expected at least 17 columns for the DC exciters (rows "
+            f"{_int_list(dc + 1)}), got {exc_block.shape[1]}"
+        )
+    exc = _padded(exc_block, 17)[:, :17].copy()
+    simple = exc[:, 0] == 0
+    exc[simple, 0] = 1.0
+    exc[simple, 9] = 1.0  # K_E (unused with T_E = 0)
+    exc[simple, 10:16] = 0.0  # T_E, saturation, K_F
+    exc[simple, 16] = SMPEXC_TF_S
+    return exc
 
 
 def _block_problems(pst: PstFile, drop: frozenset[str]) -> list[str]:
@@ -821,12 +860,7 @@ def _build_tables(
     )
     if "subtransient" in drop:
         mac[:, [7, 9, 12, 14]] = 0.0
-    exc_block = pst.block("exc_con")
-    exc = (
-        _padded(_rows(exc_block, name="exc_con", min_cols=17, where=where), 17)
-        if exc_block.size
-        else np.zeros((0, 17))
-    )
+    exc = _exciter_rows(pst.block("exc_con"), where=where)
     machine_columns = [*range(1, 19), 20, 21, 22, 23]
     pss_block = pst.block("pss_con")
     pss = (
@@ -985,7 +1019,18 @@ def pst_to_case(
         raise CaseDataError(f"{pst.path}: {error}") from None
     scenario = None if "sw_con" in drop_set else _scenario(pst, f"{name}-sw_con", case)
     dropped = tuple(f"{block}: {DROPPABLE[block]}" for block in sorted(drop_set))
-    return PstImport(case=case, scenario=scenario, dropped=dropped, notes=_notes(pst, dropped))
+    notes = _notes(pst, dropped)
+    simple = exc_block[:, 0] == 0 if exc_block.size else np.zeros(0, dtype=bool)
+    if simple.any():
+        notes += (
+            f"\nexc_con rows {_int_list(np.flatnonzero(simple) + 1)} (generators "
+            f"{_int_list(exc_block[simple, 1])}): PST simple exciters (smpexc, type 0) written in "
+            f"their exact DC1 form: exc_type 1, K_E = 1, T_E = 0 (E_fd = V_R), no saturation, "
+            f"K_F = 0, T_F = {SMPEXC_TF_S} s (a decoupled rate-feedback state). Where T_A = 0 "
+            "PST applies the unlimited K_A err to the machine (its smpexc limits only the stored "
+            "E_fd); the toolbox limits V_R = E_fd to columns 8-9 of exc_con."
+        )
+    return PstImport(case=case, scenario=scenario, dropped=dropped, notes=notes)
 
 
 def _notes(pst: PstFile, dropped: tuple[str, ...]) -> str:
@@ -994,7 +1039,8 @@ def _notes(pst: PstFile, dropped: tuple[str, ...]) -> str:
         "missing columns 22-23 are PST's default fractions 1.",
         "exciter.csv: exc_con columns 1-17 in PST's exc_dc12 layout (later columns are not read "
         "by PST's exc_dc12).",
-        "bus.csv: v_max_pu = v_min_pu = 0 means 'not given'.",
+        "bus.csv: where v_max_pu = v_min_pu = 0, the limits are not given (PST then uses 1.5 and "
+        "0.5).",
     ]
     if dropped:
         lines.append("Dropped on import (explicit opt-in): " + "; ".join(dropped) + ".")

@@ -1,0 +1,82 @@
+"""The packaged two-area case (PST d2atra.m): provenance, load flow, inter-area mode, the fault."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from toolbox.case import Case, load_case
+from toolbox.dynamics import build_model
+from toolbox.linearize import LinearModel, linearize
+from toolbox.loadflow import LoadFlowResult, solve_load_flow
+from toolbox.modal import mode_table
+from toolbox.nonlinear import simulate_nonlinear
+from toolbox.pst_import import import_pst
+from toolbox.scenario import load_scenario
+
+PST = Path(__file__).parent / "data" / "pst"
+CASE_DIR = Path(__file__).resolve().parents[1] / "toolbox" / "cases" / "two_area"
+
+
+@pytest.fixture(scope="module")
+def two_area() -> Case:
+    return load_case("two-area")
+
+
+@pytest.fixture(scope="module")
+def lf(two_area: Case) -> LoadFlowResult:
+    return solve_load_flow(two_area)
+
+
+@pytest.fixture(scope="module")
+def lin(two_area: Case, lf: LoadFlowResult) -> LinearModel:
+    return linearize(build_model(two_area, load_flow=lf))
+
+
+def test_packaged_case_is_the_import_of_d2atra(two_area: Case) -> None:
+    imported = import_pst(PST / "d2atra.m", name="two-area", drop=["tg_con"]).case
+    for table in ("bus", "line", "machine", "exciter"):
+        assert getattr(two_area, table) == getattr(imported, table), table
+    assert (two_area.n_bus, two_area.n_line, two_area.n_mac, two_area.n_exc) == (13, 14, 4, 4)
+    assert "sandialabs/snl-pstess" in two_area.source and "tg_con dropped" in two_area.source
+
+
+def test_load_flow(two_area: Case, lf: LoadFlowResult) -> None:
+    assert lf.max_mismatch_pu < 1e-8
+    pv = two_area.bus_position([1, 2, 3, 11, 12])
+    np.testing.assert_allclose(lf.v_pu[pv], [1.03, 1.01, 1.00, 1.03, 1.01], atol=1e-12)
+    np.testing.assert_allclose(lf.p_gen_pu[two_area.bus_position([2, 11, 12])], [7.0, 7.16, 7.0])
+    # Our own converged figures (the file's bus table holds start values, not a solution).
+    assert lf.p_gen_pu[two_area.bus_position(1)] == pytest.approx(7.0764, abs=1e-4)
+    losses_pu = float(np.sum(lf.p_gen_pu) - np.sum(lf.p_load_pu))
+    assert losses_pu == pytest.approx(0.8264, abs=1e-4)  # 82.6 MW, as Kundur's case (about 85)
+
+
+def test_one_inter_area_mode_between_the_areas(lin: LinearModel) -> None:
+    table = mode_table(lin)
+    ia = table.interarea()
+    assert 0.5 <= float(ia["freq_hz"]) <= 0.65
+    assert float(ia["freq_hz"]) == pytest.approx(0.6128, abs=1e-4)
+    assert float(ia["zeta"]) == pytest.approx(0.0672, abs=1e-4)
+    # Generators 1, 2 (area 1) swing against 3, 4 (area 2).
+    phase = np.array([float(ia[f"shape_deg_g{k}"]) for k in (1, 2, 3, 4)])
+    gap = np.abs((phase[:2, None] - phase[None, 2:] + 180.0) % 360.0 - 180.0)
+    assert np.all(gap > 150.0)
+    # Three electromechanical modes: the inter-area one and a local mode in each area.
+    frame = table.frame
+    em = frame[frame["kind"].isin(["inter-area", "local"])]
+    assert sorted(em["freq_hz"].round(3).tolist()) == [0.613, 1.157, 1.178]
+    assert sorted(em["zeta"].round(3).tolist()) == [0.067, 0.187, 0.192]
+
+
+def test_sw_con_fault_rides_through(two_area: Case) -> None:
+    model = build_model(two_area)
+    scenario = load_scenario(CASE_DIR / "sw_con.toml", case=two_area)
+    assert [e.t_s for e in scenario.events] == [0.1, 0.15, 0.2]
+    trajectory = simulate_nonlinear(model, scenario, reference_gen=1, backend="numpy", t_end_s=2.0)
+    assert not trajectory.diverged
+    # No governors: the speed deviations settle above zero, together.
+    final = np.asarray(trajectory.omega_pu)[-1]
+    assert np.ptp(final) < 2e-3 and np.all(final > 0.0)
