@@ -9,6 +9,8 @@ import pytest
 
 from studies.cli import main
 from toolbox.case import CaseDataError, load_case
+from toolbox.dynamics import build_model
+from toolbox.linearize import linearize
 from toolbox.pst_import import (
     DROPPABLE,
     SMPEXC_TF_S,
@@ -372,3 +374,27 @@ def test_cli_drop_option(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     assert "dropped tg_con: turbine-governors removed" in capsys.readouterr().out
     assert load_case(out).name == "small-tg"
     assert np.array_equal(load_case(out).machine.h_s, [6.5, 6.5])
+
+
+def test_simple_exciter_dc1_form_has_smpexc_equations() -> None:
+    # smpexc: T_R = 0.02, K_A = 200, T_A = 0.05, T_B = 1, T_C = 0.5, limits +-5.
+    text = SMALL.replace(
+        "exc_con = [1 1 0 50 0.05 0 0 5 -5 1 0.5 3 0.1 4 0.3 0 0.05];",
+        "exc_con = [0 1 0.02 200 0.05 1.0 0.5 5 -5];",
+    )
+    lin = linearize(build_model(pst_to_case(read_pst_text(text), name="s").case))
+    at = {name: k for k, name in enumerate(lin.state_names)}
+
+    def a(row: str, col: str) -> float:
+        return float(lin.A[at[row], at[col]])
+
+    # V_A = (T_C/T_B) err + (1 - T_C/T_B) V_As, err = V_ref - V_TR; T_A dV_R/dt = K_A V_A - V_R.
+    assert a("v_r_g1", "v_tr_g1") == pytest.approx(-200 * 0.5 / 0.05)
+    assert a("v_r_g1", "v_as_g1") == pytest.approx(200 * 0.5 / 0.05)
+    assert a("v_r_g1", "v_r_g1") == pytest.approx(-1 / 0.05)
+    assert a("v_as_g1", "v_tr_g1") == pytest.approx(-1 / 1.0)
+    assert a("v_tr_g1", "v_tr_g1") == pytest.approx(-1 / 0.02)
+    # E_fd = V_R drives e'_q through 1 / T'_d0 (T'_d0 = 8 s).
+    assert a("eq_prime_g1", "v_r_g1") == pytest.approx(1 / 8.0)
+    # The rate-feedback state feeds nothing: only its own row uses it.
+    assert np.flatnonzero(lin.A[:, at["r_f_g1"]]).tolist() == [at["r_f_g1"]]
