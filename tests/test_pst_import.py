@@ -325,6 +325,20 @@ def test_other_refusals() -> None:
         pst_to_case(read_pst_text(SMALL.replace("exc_con = [1 1", "exc_con = [1 7")), name="s")
 
 
+def test_write_case_folder_removes_stale_pss_and_scenario(tmp_path: Path) -> None:
+    pss = "pss_con = [1 1 20 10 0.15 0.05 0.15 0.05 0.2 -0.2];"
+    sw = (
+        "sw_con = [0 0 0 0 0 0 0.01; 0.5 1 3 0 0 4 0.01; 0.6 0 0 0 0 0 0; 0.7 0 0 0 0 0 0;"
+        " 4 0 0 0 0 0 0];"
+    )
+    folder = write_case_folder(
+        pst_to_case(read_pst_text(small(pss + sw)), name="s"), tmp_path / "c"
+    )
+    assert load_case(folder).pss is not None and (folder / "sw_con.toml").is_file()
+    write_case_folder(pst_to_case(read_pst_text(SMALL), name="s"), folder)
+    assert load_case(folder).pss is None and not (folder / "sw_con.toml").exists()
+
+
 def test_write_case_folder_refuses_a_file(tmp_path: Path) -> None:
     imported = pst_to_case(read_pst_text(SMALL), name="s")
     (tmp_path / "f").write_text("x")

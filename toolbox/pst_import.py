@@ -1183,7 +1183,7 @@ def write_case_folder(imported: PstImport, folder: str | os.PathLike[str]) -> Pa
         From :func:`import_pst` or :func:`pst_to_case`.
     folder : str or path-like
         Destination folder, created if needed; files in it are replaced one by one, each written
-        atomically.
+        atomically, and a ``pss.csv`` or ``sw_con.toml`` the import does not have is removed.
 
     Returns
     -------
@@ -1219,8 +1219,13 @@ def write_case_folder(imported: PstImport, folder: str | os.PathLike[str]) -> Pa
         ("exciter.csv", case.exciter),
     ):
         _write_text(folder / file_name, _table_csv(table))
+    # A pss.csv or sw_con.toml left by an earlier import would be read as this case's: remove it.
     if case.pss is not None:
         write_pss_table(case.pss, folder / "pss.csv")
+    else:
+        (folder / "pss.csv").unlink(missing_ok=True)
     if imported.scenario is not None:
         _write_text(folder / "sw_con.toml", _scenario_toml(imported.scenario))
+    else:
+        (folder / "sw_con.toml").unlink(missing_ok=True)
     return folder
