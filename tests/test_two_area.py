@@ -51,7 +51,7 @@ def test_load_flow(two_area: Case, lf: LoadFlowResult) -> None:
     # Our own converged figures (the file's bus table holds start values, not a solution).
     assert lf.p_gen_pu[two_area.bus_position(1)] == pytest.approx(7.0764, abs=1e-4)
     losses_pu = float(np.sum(lf.p_gen_pu) - np.sum(lf.p_load_pu))
-    assert losses_pu == pytest.approx(0.8264, abs=1e-4)  # 82.6 MW, as Kundur's case (about 85)
+    assert losses_pu == pytest.approx(0.8264, abs=1e-4)  # 82.6 MW (our own figure)
 
 
 def test_one_inter_area_mode_between_the_areas(lin: LinearModel) -> None:
