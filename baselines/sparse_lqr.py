@@ -63,6 +63,7 @@ method of multipliers", Found. Trends Mach. Learn. 3(1), 2011.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -79,6 +80,7 @@ from toolbox.controllers import ControllerError
 
 __all__ = [
     "LinkSearch",
+    "NotDesignableError",
     "SparseConfig",
     "SparseDesign",
     "SparsePath",
@@ -87,6 +89,7 @@ __all__ = [
     "gamma_max",
     "single_link_search",
     "sparse_lqr",
+    "stabilizing_gain",
     "sparse_lqr_path",
     "structured_h2",
 ]
@@ -106,6 +109,14 @@ RANK_TOL = 1e-9
 ABS_ZERO = 1e-8
 #: Relative diagonal floor of the Anderson–Moore preconditioner.
 PRECONDITIONER_FLOOR = 1e-10
+#: Stability margin (1/s) of the shift homotopy of :func:`stabilizing_gain`.
+STABILIZING_MARGIN = 0.02
+#: Shift rounds of :func:`stabilizing_gain` at most.
+STABILIZING_ROUNDS = 30
+
+
+class NotDesignableError(ControllerError):
+    """No static gain of the problem's feedback structure was found that stabilizes the plant."""
 
 
 @dataclass(frozen=True)
@@ -876,7 +887,8 @@ def sparse_lqr(
     config : SparseConfig, optional
         Algorithm settings.
     K0 : array_like, optional
-        Stabilizing starting gain (default 0).
+        Stabilizing starting gain (default :func:`stabilizing_gain`: 0 where the open loop is
+        stable, as on the nominal New England plant).
 
     Returns
     -------
@@ -888,6 +900,9 @@ def sparse_lqr(
         For a negative or non-finite ``gamma``.
     ControllerError
         For a ``K0`` of the wrong shape, non-finite, or not stabilizing.
+    NotDesignableError
+        Without ``K0``, if the open loop is unstable and :func:`stabilizing_gain` finds no
+        stabilizing gain.
 
     Examples
     --------
@@ -905,14 +920,89 @@ def sparse_lqr(
     cfg = config or SparseConfig()
     if not (isinstance(gamma, int | float) and np.isfinite(gamma) and gamma >= 0):
         raise ValueError(f"gamma: expected a finite value >= 0, got {gamma!r}")
-    k0 = np.zeros(problem.shape) if K0 is None else problem.check_gain(K0, "K0")
-    if not np.isfinite(problem.evaluate(problem.project(k0), gradient=False).cost):
-        raise ControllerError("K0: the initial gain does not stabilize the swing dynamics")
+    if K0 is None:
+        k0 = stabilizing_gain(problem)
+    else:
+        k0 = problem.check_gain(K0, "K0")
+        if not np.isfinite(problem.evaluate(problem.project(k0), gradient=False).cost):
+            raise ControllerError("K0: the initial gain does not stabilize the swing dynamics")
     if gamma == 0:
         return _centralized(problem, k0, cfg)
     solver = _PathSolver(problem, cfg)
     design, _ = solver.solve(float(gamma), solver.initial_state(k0))
     return design
+
+
+def stabilizing_gain(
+    problem: H2Problem,
+    *,
+    margin: float = STABILIZING_MARGIN,
+    max_rounds: int = STABILIZING_ROUNDS,
+) -> FloatArray:
+    """A blind gain that stabilizes the swing dynamics: 0 where the open loop is stable.
+
+    Parameters
+    ----------
+    problem : H2Problem
+        The design problem.
+    margin : float
+        Stability margin of the homotopy, 1/s (> 0).
+    max_rounds : int
+        Shift rounds at most.
+
+    Returns
+    -------
+    ndarray, shape (p, m)
+        Zero when ``A_s`` is Hurwitz; otherwise a blind gain with
+        ``max Re lambda(A_s - B K M) <= -margin``.
+
+    Raises
+    ------
+    NotDesignableError
+        If the homotopy stalls or runs out of rounds; the message gives the open-loop and the
+        best closed-loop ``max Re``.
+    ValueError
+        For a ``margin`` or ``max_rounds`` out of range.
+
+    Notes
+    -----
+    A shift homotopy: with ``alpha = max Re lambda(A_s) + margin`` the shifted plant
+    ``A_s - alpha I`` is stabilized by ``K = 0``; the H2-optimal gain of the shifted plant
+    (:func:`structured_h2` from the current gain) places the closed loop at some
+    ``max Re = r < alpha``, so the next shift ``alpha = r + margin`` is again stabilized by that
+    gain. The rounds stop when the unshifted closed loop has ``r <= -margin``. The H2 cost of
+    the shifted plant weights slowly decaying modes heavily, which is what moves ``r`` left;
+    nothing guarantees it (static output feedback stabilization is NP-hard in general), hence
+    the named error. Used where an N-1 outage leaves the plant with its tuned PSS unstable (line
+    1-2 out of New England: inter-area mode at 0.37 Hz, zeta -0.024).
+    """
+    if not (np.isfinite(margin) and margin > 0):
+        raise ValueError(f"margin: expected a finite value > 0, got {margin!r}")
+    if not (isinstance(max_rounds, int) and max_rounds >= 1):
+        raise ValueError(f"max_rounds: expected an integer >= 1, got {max_rounds!r}")
+    k = np.zeros(problem.shape)
+    open_real = float(np.linalg.eigvals(problem.plant.a).real.max())
+    if open_real < 0.0:
+        return k
+    real = open_real
+    eye = np.eye(problem.plant.n_swing)
+    for _ in range(max_rounds):
+        alpha = real + margin
+        shifted = dataclasses.replace(
+            problem, plant=dataclasses.replace(problem.plant, a=problem.plant.a - alpha * eye)
+        )
+        k = structured_h2(shifted, K0=k, tol=1e-6, max_iter=20).K
+        new_real = float(np.linalg.eigvals(problem.closed_loop(k)).real.max())
+        if new_real >= real - 1e-3 * margin:
+            break  # stalled
+        real = new_real
+        if real <= -margin:
+            return k
+    raise NotDesignableError(
+        f"problem: no stabilizing gain found for the {problem.feedback} feedback on actuated "
+        f"{problem.actuated} (open-loop max Re {open_real:.4f} 1/s, best closed-loop max Re "
+        f"{real:.4f} 1/s after the shift homotopy); the operating point is not designable"
+    )
 
 
 @dataclass(frozen=True)
@@ -1016,7 +1106,7 @@ def sparse_lqr_path(
         values = np.sort(np.asarray(gammas, dtype=np.float64).ravel())
         if values.size == 0 or not np.all(np.isfinite(values)) or values[0] <= 0:
             raise ValueError(f"gammas: expected finite values > 0, got {values.tolist()}")
-    central = _centralized(problem, None, cfg)
+    central = _centralized(problem, stabilizing_gain(problem), cfg)
     solver = _PathSolver(problem, cfg)
     state = solver.initial_state(central.K)
     designs = []

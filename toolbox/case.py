@@ -21,6 +21,7 @@ from __future__ import annotations
 import collections
 import csv
 import dataclasses
+import json
 import math
 import os
 import tomllib
@@ -32,7 +33,7 @@ from typing import Any, ClassVar, TypeVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from toolbox.atomic import atomic_path
+from toolbox.atomic import atomic_path, atomic_write_text
 
 __all__ = [
     "BusData",
@@ -47,6 +48,7 @@ __all__ = [
     "load_case",
     "load_pss_table",
     "validate_case",
+    "write_case",
     "write_pss_table",
 ]
 
@@ -884,6 +886,86 @@ def write_pss_table(pss: PssData, path: str | os.PathLike[str]) -> None:
     ):
         writer = csv.writer(stream, lineterminator="\n")
         writer.writerow(_PSS_COLUMNS)
+        for row in zip(*columns, strict=True):
+            writer.writerow(repr(value.item()) for value in row)
+
+
+def write_case(case: Case, folder: str | os.PathLike[str], *, notes: str | None = None) -> Path:
+    """Write a case folder that :func:`load_case` reads back equal to ``case``.
+
+    Parameters
+    ----------
+    case : Case
+        The case; it is validated first.
+    folder : str or path-like
+        Destination folder, created if missing. ``case.toml``, the four tables and, when the
+        case has PSS, ``pss.csv`` are written into it, each atomically; a ``pss.csv`` left from
+        an earlier case with PSS is removed when this one has none.
+    notes : str, optional
+        The ``notes`` entry of ``case.toml``.
+
+    Returns
+    -------
+    Path
+        The folder.
+
+    Raises
+    ------
+    CaseDataError
+        If the case fails :func:`validate_case`.
+
+    Notes
+    -----
+    Numbers are written with :func:`repr`, which round-trips every float exactly, so
+    ``load_case(write_case(case, folder)) == case``.
+
+    Examples
+    --------
+    >>> case = load_case("new-england")
+    >>> load_case(write_case(case, "copy")) == case
+    True
+    """
+    validate_case(case)
+    target = Path(folder)
+    target.mkdir(parents=True, exist_ok=True)
+    header = {
+        "name": case.name,
+        "title": case.title,
+        "source": case.source,
+        "base_mva": float(case.base_mva),
+        "base_freq_hz": float(case.base_freq_hz),
+    }
+    if notes is not None:
+        header["notes"] = notes
+    lines = ["# Written by toolbox.case.write_case."]
+    for key, value in header.items():
+        # A JSON string (ASCII, escaped) is a valid TOML basic string; floats are written exactly.
+        lines.append(f"{key} = {json.dumps(value) if isinstance(value, str) else repr(value)}")
+    atomic_write_text(target / _CASE_FILE, "\n".join(lines) + "\n")
+    for name, table in (
+        ("bus.csv", case.bus),
+        ("line.csv", case.line),
+        ("machine.csv", case.machine),
+        ("exciter.csv", case.exciter),
+    ):
+        _write_table(table, target / name)
+    if case.pss is not None:
+        write_pss_table(case.pss, target / _PSS_FILE)
+    else:
+        (target / _PSS_FILE).unlink(missing_ok=True)
+    return target
+
+
+def _write_table(table: _Table, path: Path) -> None:
+    """Write a table as CSV with its field names as the header, each value exactly."""
+    fields = [field.name for field in dataclasses.fields(table)]
+    columns = [getattr(table, name) for name in fields]
+    with (
+        atomic_path(path) as temporary,
+        temporary.open("w", newline="", encoding="utf-8") as stream,
+    ):
+        writer = csv.writer(stream, lineterminator="\n")
+        writer.writerow(fields)
         for row in zip(*columns, strict=True):
             writer.writerow(repr(value.item()) for value in row)
 

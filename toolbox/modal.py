@@ -22,7 +22,12 @@ Classification (:func:`classify_modes`), with the thresholds as module constants
   entry) form two coherent groups (phase within 90 deg of the largest entry, or opposite to it)
   that *each* hold at least ``INTERAREA_MIN_INERTIA`` of the system's total inertia
   ``sum H_k S_k`` — large parts of the system swinging against each other — and ``"local"``
-  otherwise;
+  otherwise. When no mode passes that rule (an N-1 outage can shift a mode shape just below it:
+  with line 16–17 out, generators 4–7, 14.8 % of the inertia, swing against generator 10 at
+  0.52 Hz), the electromechanical mode whose smaller coherent group holds the largest share is
+  inter-area, provided that share is at least ``FALLBACK_MIN_INERTIA`` (half the rule's
+  threshold, more than any one New England machine but 10 holds): it is the mode that comes
+  closest to the definition. A model where some mode passes the rule is classified as before;
 * ``"control"``: every other complex mode (exciter, PSS and flux modes).
 
 References
@@ -51,6 +56,7 @@ from toolbox.atomic import atomic_write_text
 
 __all__ = [
     "EM_BAND_HZ",
+    "FALLBACK_MIN_INERTIA",
     "INTERAREA_MIN_INERTIA",
     "ModalDecomposition",
     "ModeTable",
@@ -78,6 +84,9 @@ EM_MIN_FRACTION = 0.25
 SWING_MIN = 0.3
 #: Each coherent group of an inter-area mode holds at least this share of the total inertia.
 INTERAREA_MIN_INERTIA = 0.15
+#: When no mode passes INTERAREA_MIN_INERTIA, the electromechanical mode with the largest split
+#: is inter-area if its smaller group holds at least this share (see :func:`classify_modes`).
+FALLBACK_MIN_INERTIA = 0.075
 
 ModeKind = Literal["inter-area", "local", "control", "real"]
 
@@ -246,6 +255,7 @@ def classify_modes(md: ModalDecomposition, ctx: _Context) -> list[ModeKind]:
     f_hz = np.abs(lam.imag) / (2 * np.pi)
     kinds: list[ModeKind] = []
     inertia_total = ctx.inertia.sum()
+    split = np.zeros(lam.size)  # smaller coherent group's share of the inertia, per EM mode
     for i in range(lam.size):
         if abs(lam[i].imag) <= REAL_TOL or abs(lam[i]) <= ZERO_EIGENVALUE:
             kinds.append("real")
@@ -263,8 +273,12 @@ def classify_modes(md: ModalDecomposition, ctx: _Context) -> list[ModeKind]:
         opposite = swing & (rel.real <= 0)
         share_same = ctx.inertia[same].sum() / inertia_total
         share_opp = ctx.inertia[opposite].sum() / inertia_total
-        inter = min(share_same, share_opp) >= INTERAREA_MIN_INERTIA
-        kinds.append("inter-area" if inter else "local")
+        split[i] = min(share_same, share_opp)
+        kinds.append("inter-area" if split[i] >= INTERAREA_MIN_INERTIA else "local")
+    if "inter-area" not in kinds and split.max() >= FALLBACK_MIN_INERTIA:
+        best = int(np.argmax(split))
+        for i in (best, int(np.argmin(np.abs(lam - np.conj(lam[best]))))):  # and its conjugate
+            kinds[i] = "inter-area"
     return kinds
 
 
