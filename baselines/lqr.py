@@ -239,7 +239,7 @@ class DesignPlant:
     interarea_eigenvalue : complex
         The open-loop inter-area eigenvalue (``mode_table(model).interarea()``).
     open_loop_cost : float
-        ``J(0)``.
+        ``J(0)``; ``inf`` where the open loop is unstable (an N-1 outage can do that).
     """
 
     model: LinearModel
@@ -334,6 +334,7 @@ def design_plant(lin: LinearModel, *, config: DesignConfig | None = None) -> Des
     q_s = 0.5 * (q_s + q_s.T)
     ia = mode_table(lin).interarea()
     l0 = scipy.linalg.solve_continuous_lyapunov(a_s, -b2 @ b2.T)
+    stable = bool(np.linalg.eigvals(a_s).real.max() < 0.0)
     for arr in (q_p, q_full, u, t, v0, w0, a_s, q_s):
         arr.flags.writeable = False
     return DesignPlant(
@@ -352,7 +353,7 @@ def design_plant(lin: LinearModel, *, config: DesignConfig | None = None) -> Des
         q=q_s,
         c=c_full @ u,
         interarea_eigenvalue=complex(float(ia["real"]), float(ia["imag"])),
-        open_loop_cost=float(np.trace(q_s @ l0)),
+        open_loop_cost=float(np.trace(q_s @ l0)) if stable else float("inf"),
     )
 
 

@@ -441,11 +441,13 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, _Handler]]:
     p.add_argument("--out", required=True, help="output gain file (.npz)")
     handlers["design"] = _cmd_design
 
+    from studies.case_cli import add_case_parsers
     from studies.study_cli import add_study_parsers
     from studies.train_cli import add_train_parser
 
     add_train_parser(sub, handlers)
     add_study_parsers(sub, handlers)
+    add_case_parsers(sub, handlers)
     return parser, handlers
 
 

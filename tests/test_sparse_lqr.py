@@ -9,18 +9,23 @@ import scipy.optimize
 
 from baselines.lqr import DesignPlant, H2Problem, design_plant, h2_problem, lqr_design
 from baselines.sparse_lqr import (
+    NotDesignableError,
     SparseConfig,
     SparsePath,
     gamma_max,
     single_link_search,
     sparse_lqr,
     sparse_lqr_path,
+    stabilizing_gain,
     structured_h2,
 )
+from toolbox.case import Case
 from toolbox.closedloop import static_gain_spectrum
 from toolbox.controllers import ControllerError, StaticGain
-from toolbox.dynamics import PowerSystemModel
+from toolbox.dynamics import PowerSystemModel, build_model
 from toolbox.linearize import linearize
+from toolbox.operating_point import OperatingPoint, derive_case
+from toolbox.pss import tuned_pss
 
 #: The centralized PMU optimum on generators 4-7 (H2 cost).
 PMU_CENTRAL = 5450.044
@@ -177,3 +182,38 @@ def test_errors_name_the_argument(pmu: H2Problem) -> None:
         sparse_lqr_path(pmu, gammas=[0.0, 1.0])
     with pytest.raises(ValueError, match="span"):
         sparse_lqr_path(pmu, span=2.0)
+
+
+def test_stabilizing_gain_is_zero_on_a_stable_open_loop(pmu: H2Problem) -> None:
+    np.testing.assert_array_equal(stabilizing_gain(pmu), np.zeros(pmu.shape))
+    with pytest.raises(ValueError, match="margin: expected a finite value > 0, got 0.0"):
+        stabilizing_gain(pmu, margin=0.0)
+    with pytest.raises(ValueError, match="max_rounds: expected an integer >= 1, got 0"):
+        stabilizing_gain(pmu, max_rounds=0)
+
+
+@pytest.fixture(scope="module")
+def outage_1_2(ne_case: Case) -> H2Problem:
+    """Line 1-2 out: with the tuned PSS the inter-area mode is unstable (0.37 Hz, zeta -0.024)."""
+    case = derive_case(ne_case, OperatingPoint(outages=("1-2",)))
+    lin = linearize(build_model(case, pss=tuned_pss("new-england")), relative_angles=True)
+    return h2_problem(design_plant(lin))
+
+
+def test_sparse_lqr_designs_an_outage_with_an_unstable_open_loop(outage_1_2: H2Problem) -> None:
+    """K0 = 0 does not stabilize with 1-2 out; the shift homotopy finds a start and the H2 PMU
+    design is then Hurwitz (cost 5599.8 against 5450.0 on the intact network)."""
+    assert np.linalg.eigvals(outage_1_2.plant.a).real.max() == pytest.approx(0.0562, abs=1e-4)
+    assert outage_1_2.plant.open_loop_cost == float("inf")
+    with pytest.raises(ControllerError, match="K0: the initial gain does not stabilize"):
+        sparse_lqr(outage_1_2, 0.0, K0=np.zeros(outage_1_2.shape))
+    design = sparse_lqr(outage_1_2, 0.0)
+    assert design.spectrum.hurwitz and design.spectrum.max_real < -0.04
+    assert design.cost == pytest.approx(5599.8, abs=0.5)
+    assert design.spectrum.interarea_zeta == pytest.approx(0.152, abs=2e-3)
+
+
+def test_not_designable_is_named(outage_1_2: H2Problem) -> None:
+    with pytest.raises(NotDesignableError, match=r"no stabilizing gain found .*\(open-loop max Re "
+                       r"0\.0562 1/s.* not designable"):  # fmt: skip
+        stabilizing_gain(outage_1_2, margin=2.0)

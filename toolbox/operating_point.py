@@ -254,7 +254,8 @@ def remove_lines(case: Case, outages: Iterable[str | Sequence[int]]) -> Case:
     for outage in outages:
         a, b = parse_line(outage)
         match = keep & (
-            ((line.from_bus == a) & (line.to_bus == b)) | ((line.from_bus == b) & (line.to_bus == a))
+            ((line.from_bus == a) & (line.to_bus == b))
+            | ((line.from_bus == b) & (line.to_bus == a))
         )
         if not match.any():
             raise UnknownLineError(
@@ -278,9 +279,7 @@ def _islanded_buses(case: Case, keep: NDArray[np.bool_]) -> NDArray[np.int64]:
     """Numbers of the buses not connected to the swing bus through the kept lines."""
     frm = case.bus_position(case.line.from_bus[keep])
     to = case.bus_position(case.line.to_bus[keep])
-    graph = scipy.sparse.coo_matrix(
-        (np.ones(frm.size), (frm, to)), shape=(case.n_bus, case.n_bus)
-    )
+    graph = scipy.sparse.coo_matrix((np.ones(frm.size), (frm, to)), shape=(case.n_bus, case.n_bus))
     _, label = scipy.sparse.csgraph.connected_components(graph, directed=False)
     swing = int(np.flatnonzero(case.bus.bus_type == _SWING)[0])
     return np.asarray(case.bus.number[label != label[swing]], dtype=np.int64)
@@ -318,7 +317,9 @@ class OperatingPoint:
         if isinstance(scale, bool) or not (
             isinstance(scale, int | float) and math.isfinite(scale) and scale > 0
         ):
-            raise OperatingPointError(f"load_scale: expected a positive finite number, got {scale!r}")
+            raise OperatingPointError(
+                f"load_scale: expected a positive finite number, got {scale!r}"
+            )
         object.__setattr__(self, "load_scale", float(scale))
         outages = tuple(parse_line(o) for o in self.outages)
         object.__setattr__(self, "outages", outages)
@@ -433,7 +434,7 @@ class PointLoadFlow:
         """The solution, or :class:`PointLoadFlowError` naming the point."""
         if self.result is None:
             raise PointLoadFlowError(
-                f"operating point {self.point.name!r} of case {self.case.name!r}: the load flow "
+                f"operating point {self.point.name!r} (case {self.case.name!r}): the load flow "
                 f"failed: {self.error}"
             )
         return self.result
