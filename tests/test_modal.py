@@ -14,6 +14,11 @@ from tests.small_cases import smib_case
 from toolbox.dynamics import PowerSystemModel, build_model
 from toolbox.linearize import LinearModel, linearize
 from toolbox.modal import (
+    FALLBACK_MIN_INERTIA,
+    INTERAREA_MIN_INERTIA,
+    ModalDecomposition,
+    _Context,
+    classify_modes,
     damping_ratio,
     modal_decomposition,
     mode_table,
@@ -121,3 +126,39 @@ def test_bad_inputs() -> None:
     with pytest.raises(ValueError, match="'speed' names no generator"):
         state_generators(["delta_g1", "speed"])
     assert state_generators(["delta_g1_rel_g10", "pss_l2_g9"]).tolist() == [1, 9]
+
+
+def _two_modes(inertia: list[float]) -> list[str]:
+    """Kinds of a 3-machine decomposition: mode A has machines 1+2 against 3, mode B 1 against 2.
+
+    States: angles then speeds of machines 1-3; both oscillatory modes sit wholly on them.
+    """
+    w_a, w_b = 2 * np.pi * 0.5, 2 * np.pi * 1.0
+    lam = np.array([-0.1 + 1j * w_a, -0.1 - 1j * w_a, -0.2 + 1j * w_b, -0.2 - 1j * w_b, -1, -2])
+    speed_a = np.array([1.0, 1.0, -0.5], dtype=complex)
+    speed_b = np.array([1.0, -1.0, 0.01], dtype=complex)
+    right = np.zeros((6, 6), dtype=complex)
+    right[3:, 0], right[3:, 2] = speed_a, speed_b
+    right[:3, 0], right[:3, 2] = speed_a / (1j * w_a), speed_b / (1j * w_b)
+    right[:, 1], right[:, 3] = np.conj(right[:, 0]), np.conj(right[:, 2])
+    right[0, 4] = right[1, 5] = 1.0
+    md = ModalDecomposition(lam, right, np.eye(6, dtype=complex), np.ones((6, 6), dtype=complex))
+    ctx = _Context(
+        machines=np.array([1, 2, 3]),
+        angle_idx=np.array([0, 1, 2]),
+        speed_idx=np.array([3, 4, 5]),
+        state_gen=np.array([1, 2, 3, 1, 2, 3]),
+        state_kind=np.array(["delta"] * 3 + ["omega"] * 3),
+        inertia=np.array(inertia),
+    )
+    return list(classify_modes(md, ctx))
+
+
+def test_interarea_fallback_only_when_no_mode_passes_the_rule() -> None:
+    assert (FALLBACK_MIN_INERTIA, INTERAREA_MIN_INERTIA) == (0.075, 0.15)
+    # the rule: A splits 0.2 against 0.8 (inter-area), B 0.1 against 0.1 (local); no fallback
+    assert _two_modes([0.1, 0.1, 0.8])[:4] == ["inter-area"] * 2 + ["local"] * 2
+    # A splits 0.14 (under 0.15, over 0.075), B 0.05: A is the fallback, with its conjugate
+    assert _two_modes([0.05, 0.09, 0.86]) == ["inter-area"] * 2 + ["local"] * 2 + ["real"] * 2
+    # A splits 0.07, under the fallback floor: no inter-area mode at all
+    assert _two_modes([0.03, 0.04, 0.93])[:4] == ["local"] * 4
