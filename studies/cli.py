@@ -441,11 +441,13 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, _Handler]]:
     p.add_argument("--out", required=True, help="output gain file (.npz)")
     handlers["design"] = _cmd_design
 
+    from studies.scenario_cli import add_scenario_parsers
     from studies.study_cli import add_study_parsers
     from studies.train_cli import add_train_parser
 
     add_train_parser(sub, handlers)
     add_study_parsers(sub, handlers)
+    add_scenario_parsers(sub, handlers)
     return parser, handlers
 
 

@@ -1,0 +1,65 @@
+"""iao scenarios list|write (studies.scenario_cli)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from studies.cli import _parser, main
+from studies.scenario_cli import family_config
+from toolbox.fault_family import fault_family
+from toolbox.scenario import load_scenario
+
+
+def test_list(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["scenarios", "list", "--format", "csv"]) == 0
+    out, err = capsys.readouterr()
+    rows = out.strip().splitlines()
+    assert rows[0].startswith("name,kind,line,bus,clearing_ms,islanded,skipped")
+    assert len(rows) == 1 + 74
+    assert sum(r.split(",")[6] == "True" for r in rows[1:]) == 4
+    assert "70 scenarios, 4 left out for islanding" in err
+
+
+def test_write_round_trip(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    argv = [
+        "scenarios",
+        "write",
+        "--out",
+        str(tmp_path),
+        "--lines",
+        "3-4,16-17",
+        "--line-trips",
+        "--load-steps",
+        "15",
+        "--far-end-lag",
+        "0.3",
+        "--t-end",
+        "5",
+    ]
+    assert main(argv) == 0
+    assert "wrote 7 scenario files" in capsys.readouterr().out
+    files = sorted(p.name for p in tmp_path.glob("*.toml"))
+    assert files == sorted(["fault-b16-l16-17.toml", "fault-b17-l16-17.toml", "fault-b3-l3-4.toml",
+                            "fault-b4-l3-4.toml", "load-b15.toml", "trip-l3-4.toml",
+                            "trip-l16-17.toml"])  # fmt: skip
+    args = _parser()[0].parse_args(argv)
+    family = fault_family(family_config(args))
+    assert len(family) == 7
+    for scenario in family.scenarios:
+        assert load_scenario(tmp_path / f"{scenario.name}.toml") == scenario
+
+
+@pytest.mark.parametrize(
+    ("extra", "match"),
+    [
+        (["--lines", "3-5"], "no line between bus 3 and bus 5"),
+        (["--lines", "3/4"], "--lines: expected lines like"),
+        (["--clearing", "0.1"], "--clearing: expected 2"),
+        (["--clearing", "0.1,0.05"], "clearing_s"),
+    ],
+)
+def test_errors(extra: list[str], match: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["scenarios", "list", *extra]) == 2
+    assert match in capsys.readouterr().err
