@@ -17,7 +17,7 @@ import json
 import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -26,6 +26,11 @@ from toolbox.atomic import atomic_path, atomic_write_text
 from toolbox.controllers import ControlAction, Controller, StaticGain, measurement_generators
 from toolbox.delay import delay_spectrum
 from toolbox.dynamics import PowerSystemModel
+from toolbox.equilibrium import (
+    measurement_reference,
+    post_disturbance_equilibrium,
+    referenced_controller,
+)
 from toolbox.linear import LinearPlant, MechanicalNoise, simulate_linear
 from toolbox.linearize import LinearModel
 from toolbox.metrics import (
@@ -73,6 +78,15 @@ class EvaluationConfig:
         Noise on the mechanical powers.
     weights : PIndexWeights
         Weights of ``P(t)``.
+    reference : {"post-fault", "pre-fault"}
+        Nonlinear plant: the point about which ``P(t)``, the settling time and the SCS's P
+        are measured. ``"post-fault"`` (default): from the scenario's first event on, the
+        plant's equilibrium on the final network
+        (:func:`toolbox.equilibrium.post_disturbance_equilibrium`), the inter-area angle
+        settling towards it; ``"pre-fault"``: the measurement itself (deviations from the
+        pre-disturbance point), the settling towards the mean of the last 10 % of the record,
+        as before this option existed. Without network events both are the same. The linear
+        plant has one equilibrium and ignores it.
     """
 
     dt_s: float = 0.02
@@ -80,6 +94,13 @@ class EvaluationConfig:
     delay_s: float = 0.0
     noise: MechanicalNoise | None = None
     weights: PIndexWeights = field(default_factory=PIndexWeights)
+    reference: Literal["post-fault", "pre-fault"] = "post-fault"
+
+    def __post_init__(self) -> None:
+        if self.reference not in ("post-fault", "pre-fault"):
+            raise ValueError(
+                f"reference: expected 'post-fault' or 'pre-fault', got {self.reference!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -146,14 +167,23 @@ def trajectory_metrics(
     diverged: bool = False,
     diverged_at_s: float | None = None,
     cause: str = "",
+    y_reference: ArrayLike | None = None,
 ) -> tuple[ClosedLoopMetrics, FloatArray]:
     """Metrics of one run from its PMU measurements; returns them and ``P(t)``.
 
     ``u_wac`` and ``wac_on`` of the last instant (not applied) are left out of the effort and
     the on-fraction. Links count the machines behind any nonzero gain column, or, for a
     controller without gains, behind every measurement when the channel was ever on.
+    With ``y_reference`` (shape ``(T, m)``: the operating point at each instant,
+    :class:`toolbox.equilibrium.MeasurementReference`) ``P(t)`` is taken of ``y -
+    y_reference`` and the inter-area angle settles towards 0 about it; without, of ``y``,
+    settling towards its mean over the last 10 % of the record.
     """
     yy = np.asarray(y, dtype=np.float64)
+    final = None
+    if y_reference is not None:
+        yy = yy - np.asarray(y_reference, dtype=np.float64)
+        final = 0.0
     u = np.asarray(u_wac, dtype=np.float64)
     on = np.asarray(wac_on, dtype=bool)
     p = p_index(yy, n_mac=n_mac, weights=weights)
@@ -174,7 +204,7 @@ def trajectory_metrics(
     metrics = ClosedLoopMetrics(
         cumulative_p=float(p.sum()),
         peak_speed_dev_pu=float(np.abs(omega).max()),
-        settling_time_s=settling_time(t_s, interarea_angle(yy, n_mac=n_mac)),
+        settling_time_s=settling_time(t_s, interarea_angle(yy, n_mac=n_mac), final=final),
         control_effort=effort,
         wac_on_fraction=on_fraction,
         links=links,
@@ -386,9 +416,16 @@ def evaluate_nonlinear(
     Returns
     -------
     ClosedLoopResult
-        With ``delta_rad`` relative to the reference machine, as for the linear plant.
+        With ``delta_rad`` relative to the reference machine, as for the linear plant, and
+        ``p_index``, the settling time and an SCS's switching measured about
+        ``config.reference`` (:class:`EvaluationConfig`; an SCS directly given, not one
+        wrapped in another controller, switches on P about the post-fault point).
     """
     cfg = config or EvaluationConfig()
+    reference = None
+    if cfg.reference == "post-fault" and scenario.events:  # the SCS's P about it too
+        reference = measurement_reference(post_disturbance_equilibrium(model, scenario))
+        controller = referenced_controller(controller, reference)
     rec = _Recording(controller) if controller is not None else None
     tr = simulate_nonlinear(model, scenario, control=rec, control_interval_s=cfg.dt_s,
                             delay_s=cfg.delay_s, noise=cfg.noise, x_init=x_init,
@@ -411,7 +448,7 @@ def evaluate_nonlinear(
     metrics, p = trajectory_metrics(
         tr.t_s, tr.y, u, on, n_mac=n_mac, reference_index=ref, dt_s=cfg.dt_s, gains=gains,
         weights=cfg.weights, diverged=tr.diverged, diverged_at_s=tr.diverged_at_s,
-        cause=tr.cause,
+        cause=tr.cause, y_reference=None if reference is None else reference.at(tr.t_s),
     )  # fmt: skip
     delta = tr.delta_rad - tr.delta_rad[:, ref : ref + 1]
     return ClosedLoopResult(
