@@ -41,6 +41,7 @@ STUDIES: dict[str, str] = {
     "delay-robustness": "studies.delay_robustness",
     "comparison": "studies.comparison",
     "sparsity": "studies.sparsity",
+    "fault-family": "studies.fault_family",
 }
 
 

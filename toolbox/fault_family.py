@@ -120,10 +120,6 @@ class FaultFamilyConfig:
     skip_islanding : bool
         Leave out (True, default) the members whose final network islands a bus; they are
         listed in :attr:`FaultFamily.skipped` either way.
-    operating_point : str or None
-        Name of the operating point the family is meant for (``None``: the case's own load
-        flow). Recorded in the family and read by the studies that derive operating points;
-        the scenarios themselves do not depend on it.
     """
 
     case_name: str = "new-england"
@@ -139,7 +135,6 @@ class FaultFamilyConfig:
     load_step_buses: tuple[int, ...] = ()
     load_step_pu: tuple[float, float] = (0.5, 0.0)
     skip_islanding: bool = True
-    operating_point: str | None = None
 
     def __post_init__(self) -> None:
         for name in ("fault_s", "far_end_lag_s"):

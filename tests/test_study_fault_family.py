@@ -1,0 +1,117 @@
+"""studies.fault_family: every controller through every fault of a (quick) family."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from studies import fault_family as ff
+from studies.common import Executor, StudyContext, StudyError, StudyResult, finite_frame
+from studies.registry import run_study
+from toolbox.fault_family import FaultFamilyConfig
+
+STATIC = {"PSS only", "H2 PMU feedback", "sparse H2", "J(K) oracle"}
+
+
+@pytest.fixture(scope="module")
+def out(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("fault-family")
+
+
+@pytest.fixture(scope="module")
+def result(out: Path) -> StudyResult:
+    ctx = StudyContext(out_dir=out, quick=True, executor=Executor("serial"))
+    return run_study(ff.NAME, ctx)
+
+
+def test_files_and_numbers(result: StudyResult, out: Path) -> None:
+    folder = out / ff.NAME
+    assert result.name == "fault-family" and result.verdict == "n/a"
+    for stem in ("fault_family_runs", "fault_family_summary", "fault_family_pss_lost"):
+        for suffix in (".csv", ".md", ".tex"):
+            assert (folder / f"{stem}{suffix}").is_file()
+    doc = json.loads((folder / "numbers.json").read_text())
+    assert doc["numbers"]["faults"] == 6 and doc["numbers"]["runs"] == 6 * len(STATIC)
+    assert doc["numbers"]["reference"] == "post-fault"
+
+
+def test_every_controller_every_fault(result: StudyResult) -> None:
+    runs = result.tables["fault_family_runs"]
+    assert set(runs["controller"]) == STATIC
+    assert len(runs) == 6 * len(STATIC)
+    for _, g in runs.groupby("controller"):
+        assert sorted(g["scenario"]) == sorted(
+            ["fault-b3-l3-4", "fault-b4-l3-4", "fault-b16-l16-17", "fault-b17-l16-17",
+             "fault-b26-l26-27", "fault-b27-l26-27"]
+        )  # fmt: skip
+    assert finite_frame(runs, ["cumulative_p", "peak_speed_dev_pu", "max_u_pu"])
+    base = runs[runs["controller"] == "PSS only"]
+    assert base["rides_through"].all()  # PSS only survives these six
+    assert np.allclose(base["p_ratio_vs_pss_only"], 1.0) and (base["max_u_pu"] == 0).all()
+    lost = runs[~runs["rides_through"]]
+    assert (lost["cause"].str.contains("loss of synchronism")).all()
+    assert (lost["lost_synchronism_at_s"] <= 4.0).all()
+    assert runs[runs["rides_through"]]["lost_synchronism_at_s"].isna().all()
+
+
+def test_summary_follows_the_runs(result: StudyResult) -> None:
+    runs = result.tables["fault_family_runs"]
+    summary = result.tables["fault_family_summary"].set_index("controller")
+    for name, g in runs.groupby("controller"):
+        row = summary.loc[name]
+        assert row["rides_through_share"] == pytest.approx(g["rides_through"].mean())
+        ok = g[g["rides_through"]]["p_ratio_vs_pss_only"]
+        if len(ok):
+            assert row["median_p_ratio"] == pytest.approx(ok.median())
+            assert row["mean_p_ratio"] == pytest.approx(ok.mean())
+    assert summary.loc["PSS only", "rides_through_share"] == 1.0
+    assert result.tables["fault_family_pss_lost"].empty
+    assert "PSS only rides through 6 of them" in result.summary
+
+
+def test_pss_lost_listed_apart() -> None:
+    runs = pd.DataFrame([
+        {"controller": "PSS only", "scenario": "a", "rides_through": True, "cumulative_p": 2.0},
+        {"controller": "PSS only", "scenario": "b", "rides_through": False, "cumulative_p": 9.0},
+        {"controller": "K", "scenario": "a", "rides_through": True, "cumulative_p": 1.0},
+        {"controller": "K", "scenario": "b", "rides_through": True, "cumulative_p": 3.0},
+    ])  # fmt: skip
+    for col in ("peak_speed_dev_pu", "max_u_pu", "settling_time_s"):
+        runs[col] = 0.1
+    runs["lost_synchronism_at_s"] = [np.nan, 1.5, np.nan, np.nan]
+    runs["cause"] = ["", "loss", "", ""]
+    frame = ff._runs_frame(runs.to_dict(orient="records"))
+    assert list(frame["p_ratio_vs_pss_only"]) == [1.0, 1.0, 0.5, 3.0 / 9.0]
+    summary = ff._summary_frame(frame).set_index("controller")
+    assert summary.loc["K", "faults"] == 1 and summary.loc["K", "median_p_ratio"] == 0.5
+    lost = ff._pss_lost_frame(frame)
+    assert list(lost["scenario"]) == ["b", "b"] and list(lost["rides_through"]) == [False, True]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"dt_s": 0.0}, "dt_s"),
+        ({"delay_s": -1.0}, "delay_s"),
+        ({"reference": "post"}, "reference"),
+        ({"output_limit_pu": 0.0}, "output_limit_pu"),
+        ({"operating_points": ("load-110",)}, "operating_points"),
+    ],
+)
+def test_config_errors(kwargs: dict[str, object], match: str) -> None:
+    with pytest.raises(StudyError, match=match):
+        ff.FaultFamilyStudyConfig(**kwargs)  # type: ignore[arg-type]
+
+
+def test_output_limit_rows(tmp_path: Path) -> None:
+    family = FaultFamilyConfig(lines=((26, 27),), t_end_s=1.0)
+    cfg = ff.FaultFamilyStudyConfig(family=family, include_agent=False, output_limit_pu=0.05)
+    ctx = StudyContext(out_dir=tmp_path, quick=True, executor=Executor("serial"))
+    res = ff.run(ctx, cfg)
+    runs = res.tables["fault_family_runs"]
+    limited = runs[runs["controller"].str.endswith(", |u| <= 0.05 pu")]
+    assert len(limited) == 2 * 3 and (limited["max_u_pu"] <= 0.05 + 1e-12).all()
