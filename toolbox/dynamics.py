@@ -22,7 +22,10 @@ Models (PST 3 files in brackets):
   A machine without an exciter keeps its initial field voltage.
 * **Speed-input PSS** (``pss`` type 1, the paper's eq. (6)): washout ``s T_w / (1 + s T_w)`` and
   two lead-lag stages ``(1 + s T_n)/(1 + s T_d)`` with gain ``K`` on the speed in pu, output
-  limited to ``[v_min, v_max]`` (3 states).
+  limited to ``[v_min, v_max]`` (3 states). ``pss_form="pst-legacy"`` reads a table as the
+  legacy PST 3 ``pss.m`` does: it divides the washout output by ``T_w`` (washout
+  ``s / (1 + s T_w)``; the April 2011 correction "do not divide by Tw" is not in it), so a
+  legacy table with ``K = 10, T_w = 10`` is ``K = 1`` here.
 * **Network**: constant-impedance loads and each machine a voltage ``psi`` behind
   ``r_a + j x'_d``; the network is Kron-reduced to the internal nodes (``red_ybus``), so the
   algebraic equations are solved exactly by one complex matrix product ``I = Y_red psi`` at every
@@ -604,6 +607,14 @@ def reduced_network(
     return reduce_to_internal_nodes(y, case.bus_position(m.bus), y_mac)
 
 
+def _pss_gain(pss: PssData | None, form: str) -> FloatArray:
+    """The gain the model runs with: the table's, or ``K / T_w`` for the legacy PST form."""
+    if pss is None:
+        return np.zeros(0)
+    gain = np.asarray(pss.gain, dtype=np.float64)
+    return gain / np.asarray(pss.tw_s, dtype=np.float64) if form == "pst-legacy" else gain
+
+
 def build_model(
     case: Case,
     *,
@@ -611,6 +622,7 @@ def build_model(
     load_flow: LoadFlowResult | None = None,
     load_flow_options: LoadFlowOptions | None = None,
     exciter_saturation: Literal["legacy", "corrected"] = "legacy",
+    pss_form: Literal["pst", "pst-legacy"] = "pst",
 ) -> PowerSystemModel:
     """Build the nonlinear model of ``case`` at its load-flow equilibrium (PST semantics).
 
@@ -630,6 +642,12 @@ def build_model(
         (PST's 2015 fix) generator 2 of the New England case needs V_R = 5.69 > V_Rmax = 5 at
         the operating point, so PST itself stops with "V_R exceeds upper limit" and so does this
         function.
+    pss_form : {"pst", "pst-legacy"}
+        How the PSS table's gain is read. ``"pst"`` (default): washout ``s T_w / (1 + s T_w)``
+        (PST after its April 2011 correction, and the paper's eq. (6)). ``"pst-legacy"``: the
+        legacy PST 3 ``pss.m``, which divides the washout output by ``T_w`` (washout
+        ``s / (1 + s T_w)``): the model runs with the gain ``K / T_w``. Use it for a table
+        written for the legacy PST (its ``K = 10, T_w = 10`` is this toolbox's ``K = 1``).
 
     Returns
     -------
@@ -654,6 +672,8 @@ def build_model(
         raise ValueError(
             f"exciter_saturation: expected 'legacy' or 'corrected', got {exciter_saturation!r}"
         )
+    if pss_form not in ("pst", "pst-legacy"):
+        raise ValueError(f"pss_form: expected 'pst' or 'pst-legacy', got {pss_form!r}")
     pss = case.pss if pss is None else pss
     if pss is not None:
         case = case.with_pss(pss)
@@ -718,7 +738,7 @@ def build_model(
         tc=ex.tc_s, vr_max=vr_max, vr_min=vr_min, ke=ke, te=ex.te_s, kf=ex.kf, tf=ex.tf_s,
         se_a=se_a, se_b=se_b, saturation=exciter_saturation,
         pss_exc=pss_exc, pss_mac=pss_mac,
-        pss_gain=pss.gain if pss is not None else np.zeros(0),
+        pss_gain=_pss_gain(pss, pss_form),
         tw=pss.tw_s if pss is not None else np.zeros(0),
         tn1=pss.tn1_s if pss is not None else np.zeros(0),
         td1=pss.td1_s if pss is not None else np.zeros(0),
