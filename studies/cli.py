@@ -201,7 +201,8 @@ def _run_one(
     controller: Controller | None,
 ) -> ClosedLoopResult:
     noise = MechanicalNoise(0.01, seed=args.noise_seed) if args.noise_seed is not None else None
-    cfg = EvaluationConfig(t_end_s=args.t_end, delay_s=args.delay_ms / 1000.0, noise=noise)
+    cfg = EvaluationConfig(t_end_s=args.t_end, delay_s=args.delay_ms / 1000.0, noise=noise,
+                           reference=args.reference)  # fmt: skip
     if args.scenario == RINGDOWN:
         x_rel = ringdown_states(lin, count=1, seed=args.ic_seed)[0]
         if args.plant == "linear":
@@ -326,6 +327,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scs", type=float, default=None, help="wrap in the SCS with this threshold")
     p.add_argument("--noise-seed", type=int, default=None, help="add the paper's noise (seeded)")
     p.add_argument("--ic-seed", type=int, default=0, help="seed of the ringdown initial state")
+    p.add_argument("--reference", choices=("post-fault", "pre-fault"), default="post-fault",
+                   help="nonlinear: measure P(t) and settling about this equilibrium")  # fmt: skip
 
 
 def _add_case(p: argparse.ArgumentParser) -> None:

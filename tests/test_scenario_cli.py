@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -63,3 +64,19 @@ def test_write_round_trip(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
 def test_errors(extra: list[str], match: str, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["scenarios", "list", *extra]) == 2
     assert match in capsys.readouterr().err
+
+
+def test_simulate_a_written_fault_about_either_point(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["scenarios", "write", "--out", str(tmp_path), "--lines", "26-27"]) == 0
+    path = tmp_path / "fault-b26-l26-27.toml"
+    p_bar = {}
+    for ref in ("post-fault", "pre-fault"):
+        out = tmp_path / f"{ref}.npz"
+        argv = ["simulate", "--plant", "nonlinear", "--scenario", str(path), "--t-end", "3",
+                "--reference", ref, "--out", str(out)]  # fmt: skip
+        assert main(argv) == 0
+        p_bar[ref] = json.loads(out.with_suffix(".metrics.json").read_text())["cumulative_p"]
+    # the offset of the new operating point counts only about the pre-fault point
+    assert p_bar["pre-fault"] > p_bar["post-fault"] > 0
