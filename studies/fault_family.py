@@ -22,8 +22,8 @@ Tables:
   share it rides through too, the mean and median ``P_bar`` ratio over the faults both ride
   through, the share of those where it is below PSS only, the largest peak ``|d omega|`` and
   max ``|u|``, the earliest and median time to lose synchronism;
-- ``fault_family_pss_lost``: the faults PSS only itself does not survive, listed apart, with
-  every controller's outcome on them.
+- ``fault_family_pss_lost`` (when there are any): the faults PSS only itself does not survive,
+  listed apart, with every controller's outcome on them.
 
 Verdict: ``"n/a"`` (the paper makes no claim about a fault family); the summary says which
 controllers ride through every fault PSS only survives.
@@ -120,7 +120,7 @@ class FaultFamilyStudyConfig:
 
     @classmethod
     def quick(cls) -> FaultFamilyStudyConfig:
-        """The small version the tests run: 6 faults (3 lines), 4 s, no agent."""
+        """The small version the tests run: 6 faults (2 lost by PSS only), 4 s, no agent."""
         return cls(family=FaultFamilyConfig.quick(), include_agent=False)
 
 
@@ -290,7 +290,7 @@ def run(context: StudyContext, config: FaultFamilyStudyConfig | None = None) -> 
         tables={
             "fault_family_runs": runs,
             "fault_family_summary": summary,
-            "fault_family_pss_lost": pss_lost,
+            **({"fault_family_pss_lost": pss_lost} if len(pss_lost) else {}),
         },
         numbers=numbers,
         wall_s=time.perf_counter() - start,

@@ -46,11 +46,15 @@ def test_every_controller_every_fault(result: StudyResult) -> None:
     for _, g in runs.groupby("controller"):
         assert sorted(g["scenario"]) == sorted(
             ["fault-b3-l3-4", "fault-b4-l3-4", "fault-b16-l16-17", "fault-b17-l16-17",
-             "fault-b26-l26-27", "fault-b27-l26-27"]
+             "fault-b28-l28-29", "fault-b29-l28-29"]
         )  # fmt: skip
     assert finite_frame(runs, ["cumulative_p", "peak_speed_dev_pu", "max_u_pu"])
-    base = runs[runs["controller"] == "PSS only"]
-    assert base["rides_through"].all()  # PSS only survives these six
+    base = runs[runs["controller"] == "PSS only"].set_index("scenario")
+    # PSS only loses generator 9 when line 28-29 trips after a fault at either end
+    lost = {"fault-b28-l28-29", "fault-b29-l28-29"}
+    assert set(base.index[~base["rides_through"]]) == lost
+    assert (base.loc[sorted(lost), "lost_synchronism_at_s"] < 1.0).all()
+    assert base.loc[sorted(lost), "cause"].str.contains("delta_9").all()
     assert np.allclose(base["p_ratio_vs_pss_only"], 1.0) and (base["max_u_pu"] == 0).all()
     lost = runs[~runs["rides_through"]]
     assert (lost["cause"].str.contains("loss of synchronism")).all()
@@ -61,7 +65,7 @@ def test_every_controller_every_fault(result: StudyResult) -> None:
 def test_summary_follows_the_runs(result: StudyResult) -> None:
     runs = result.tables["fault_family_runs"]
     summary = result.tables["fault_family_summary"].set_index("controller")
-    for name, g in runs.groupby("controller"):
+    for name, g in runs[runs["pss_only_rides_through"]].groupby("controller"):
         row = summary.loc[name]
         assert row["rides_through_share"] == pytest.approx(g["rides_through"].mean())
         ok = g[g["rides_through"]]["p_ratio_vs_pss_only"]
@@ -69,8 +73,12 @@ def test_summary_follows_the_runs(result: StudyResult) -> None:
             assert row["median_p_ratio"] == pytest.approx(ok.median())
             assert row["mean_p_ratio"] == pytest.approx(ok.mean())
     assert summary.loc["PSS only", "rides_through_share"] == 1.0
-    assert result.tables["fault_family_pss_lost"].empty
-    assert "PSS only rides through 6 of them" in result.summary
+    assert (summary["faults"] == 4).all()  # over the faults PSS only survives
+    pss_lost = result.tables["fault_family_pss_lost"]
+    assert sorted(set(pss_lost["scenario"])) == ["fault-b28-l28-29", "fault-b29-l28-29"]
+    assert len(pss_lost) == 2 * len(STATIC)
+    assert "PSS only rides through 4 of them" in result.summary
+    assert "fault-b28-l28-29" in result.summary
 
 
 def test_pss_lost_listed_apart() -> None:

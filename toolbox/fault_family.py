@@ -180,8 +180,9 @@ class FaultFamilyConfig:
 
     @classmethod
     def quick(cls) -> FaultFamilyConfig:
-        """A small family for tests: both ends of lines 3-4, 16-17 and 26-27, 4 s."""
-        return cls(lines=((3, 4), (16, 17), (26, 27)), t_end_s=4.0)
+        """A small family for tests: both ends of lines 3-4, 16-17 and 28-29, 4 s (PSS only
+        loses synchronism in the two faults on 28-29)."""
+        return cls(lines=((3, 4), (16, 17), (28, 29)), t_end_s=4.0)
 
 
 @dataclass(frozen=True)
