@@ -109,3 +109,18 @@ def test_newton_failure_is_named(model: PowerSystemModel) -> None:
 def test_reference_option_checked() -> None:
     with pytest.raises(ValueError, match="reference: expected 'post-fault' or 'pre-fault'"):
         EvaluationConfig(reference="post")  # type: ignore[arg-type]
+
+
+def test_scs_switches_on_p_about_the_new_point(model: PowerSystemModel) -> None:
+    """A zero gain inside the SCS (the plant is PSS only): after a line trip its P about the
+    pre-fault point stays above the threshold for good, about the post-fault point it falls."""
+    trip = Scenario("trip", (LineTrip(0.1, 16, 17),), 40.0)
+    scs = SwitchingControl(StaticGain(np.zeros((4, 19)), name="zero"), threshold=1e-3)
+    on = {}
+    for ref in ("post-fault", "pre-fault"):
+        cfg = EvaluationConfig(reference=ref, t_end_s=40.0, delay_s=0.2)
+        on[ref] = evaluate_nonlinear(model, trip, scs, config=cfg).wac_on
+    assert on["pre-fault"][-50:].all()  # the offset of the new point keeps it on
+    assert not on["post-fault"][-50:].any()
+    assert on["post-fault"][:15].sum() == 0  # nothing seen before the trip arrives (0.3 s)
+    assert on["post-fault"][15:100].any()  # the swing about the new point

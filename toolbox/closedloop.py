@@ -425,7 +425,8 @@ def evaluate_nonlinear(
     reference = None
     if cfg.reference == "post-fault" and scenario.events:  # the SCS's P about it too
         reference = measurement_reference(post_disturbance_equilibrium(model, scenario))
-        controller = referenced_controller(controller, reference)
+        seen = replace(reference, t_from_s=reference.t_from_s + cfg.delay_s)  # y(t - delay)
+        controller = referenced_controller(controller, seen)
     rec = _Recording(controller) if controller is not None else None
     tr = simulate_nonlinear(model, scenario, control=rec, control_interval_s=cfg.dt_s,
                             delay_s=cfg.delay_s, noise=cfg.noise, x_init=x_init,
