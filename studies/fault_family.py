@@ -11,7 +11,8 @@ plant (:func:`toolbox.closedloop.evaluate_nonlinear`), one run per controller an
 Metrics are measured about the **post-fault** equilibrium (``EvaluationConfig.reference``,
 :mod:`toolbox.equilibrium`): the plant's own equilibrium on the network with the line out,
 the common-mode speed (no governors, ``D = 0``) removed from P(t). The peak ``|d omega|`` is
-absolute (the common mode included).
+absolute (the common mode included). Where that equilibrium cannot be found, the run is
+measured about the pre-fault point and its ``reference`` column says so.
 
 Tables:
 
@@ -36,7 +37,7 @@ non-empty tuple is refused until that module provides the plants.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -52,6 +53,7 @@ from studies.common import (
 from studies.suite import controller_suite, plant
 from toolbox.closedloop import EvaluationConfig, evaluate_nonlinear
 from toolbox.controllers import Controller, OutputLimit
+from toolbox.equilibrium import EquilibriumError
 from toolbox.fault_family import FaultFamilyConfig, fault_family
 from toolbox.scenario import Scenario
 
@@ -141,11 +143,18 @@ def _run_chunk(task: _Task) -> list[dict[str, Any]]:
     with one_blas_thread():
         model = plant(task.case_name).model
         for scenario in task.scenarios:
-            res = evaluate_nonlinear(model, scenario, task.controller, config=task.config)
+            reference: str = task.config.reference
+            try:
+                res = evaluate_nonlinear(model, scenario, task.controller, config=task.config)
+            except EquilibriumError:  # no post-fault point: measured about the pre-fault one
+                cfg = replace(task.config, reference="pre-fault")
+                res = evaluate_nonlinear(model, scenario, task.controller, config=cfg)
+                reference = "pre-fault (no post-fault equilibrium)"
             m = res.metrics
             rows.append({
                 "controller": task.label,
                 "scenario": scenario.name,
+                "reference": reference,
                 "rides_through": not m.diverged,
                 "cumulative_p": m.cumulative_p,
                 "peak_speed_dev_pu": m.peak_speed_dev_pu,

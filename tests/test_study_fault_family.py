@@ -60,6 +60,7 @@ def test_every_controller_every_fault(result: StudyResult) -> None:
     assert (lost["cause"].str.contains("loss of synchronism")).all()
     assert (lost["lost_synchronism_at_s"] <= 4.0).all()
     assert runs[runs["rides_through"]]["lost_synchronism_at_s"].isna().all()
+    assert (runs["reference"] == "post-fault").all()
 
 
 def test_summary_follows_the_runs(result: StudyResult) -> None:
@@ -123,3 +124,21 @@ def test_output_limit_rows(tmp_path: Path) -> None:
     runs = res.tables["fault_family_runs"]
     limited = runs[runs["controller"].str.endswith(", |u| <= 0.05 pu")]
     assert len(limited) == 2 * 3 and (limited["max_u_pu"] <= 0.05 + 1e-12).all()
+
+
+def test_no_post_fault_equilibrium_falls_back(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from toolbox import closedloop
+    from toolbox.equilibrium import EquilibriumError
+
+    def fail(*args: object, **kwargs: object) -> None:
+        raise EquilibriumError("network: Newton's method did not find the relative equilibrium")
+
+    monkeypatch.setattr(closedloop, "post_disturbance_equilibrium", fail)
+    family = FaultFamilyConfig(lines=((26, 27),), t_end_s=1.0)
+    cfg = ff.FaultFamilyStudyConfig(family=family, include_agent=False)
+    ctx = StudyContext(out_dir=tmp_path, quick=True, executor=Executor("serial"))
+    runs = ff.run(ctx, cfg).tables["fault_family_runs"]
+    assert (runs["reference"] == "pre-fault (no post-fault equilibrium)").all()
+    assert finite_frame(runs, ["cumulative_p"])
