@@ -53,13 +53,18 @@ def _floats(text: str, name: str, count: int) -> tuple[float, ...]:
     return values
 
 
+def _buses(text: str) -> tuple[int, ...]:
+    items = [v.strip() for v in text.split(",")]
+    if not all(v.isdigit() for v in items):
+        raise FaultFamilyError(f"--load-steps: expected bus numbers like 15,16, got {text!r}")
+    return tuple(int(v) for v in items)
+
+
 def family_config(args: argparse.Namespace) -> FaultFamilyConfig:
     """The :class:`~toolbox.fault_family.FaultFamilyConfig` of the parsed options."""
     lo, hi = _floats(args.clearing, "--clearing", 2)
     dp, dq = _floats(args.load_step, "--load-step", 2)
-    buses = tuple(int(v) for v in _floats(args.load_steps, "--load-steps",
-                                          len(args.load_steps.split(",")))) if args.load_steps \
-        else ()  # fmt: skip
+    buses = _buses(args.load_steps) if args.load_steps else ()
     return FaultFamilyConfig(
         case_name=args.case,
         lines=_pairs(args.lines, "--lines") if args.lines else None,

@@ -59,6 +59,8 @@ def test_write_round_trip(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
         (["--lines", "3/4"], "--lines: expected lines like"),
         (["--clearing", "0.1"], "--clearing: expected 2"),
         (["--clearing", "0.1,0.05"], "clearing_s"),
+        (["--load-steps", "15.5"], "--load-steps: expected bus numbers"),
+        (["--load-step", "1"], "--load-step: expected 2"),
     ],
 )
 def test_errors(extra: list[str], match: str, capsys: pytest.CaptureFixture[str]) -> None:
