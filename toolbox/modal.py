@@ -460,25 +460,21 @@ def mode_table(system: Any, *, decomposition: ModalDecomposition | None = None) 
         + [f"shape_mag_g{k}" for k in machines]
         + [f"shape_deg_g{k}" for k in machines]
     )
-    frame = pd.concat(
-        [
-            pd.DataFrame({"mode": keep}),
-            pd.DataFrame(head, columns=["real", "imag", "freq_hz", "omega_n_rad_s", "zeta"]),
-            pd.DataFrame(
-                {
-                    "kind": [kinds[i] for i in keep],
-                    "dominant_gen": ctx.machines[np.argmax(gen_part[:, keep], axis=0)],
-                    "em_fraction": em_fraction,
-                }
-            ),
-            pd.DataFrame(per_machine, columns=columns),
-        ],
-        axis=1,
-    )
     order = np.lexsort((head[:, 2], head[:, 4]))  # by zeta, then frequency
-    frame = frame.iloc[order]
+    # one DataFrame from columns already in order: building and concatenating four frames and
+    # reordering them took a third of the table's time
+    data: dict[str, Any] = {"mode": keep[order]}
+    for j, name in enumerate(("real", "imag", "freq_hz", "omega_n_rad_s", "zeta")):
+        data[name] = head[order, j]
+    data["kind"] = [kinds[keep[i]] for i in order]
+    data["dominant_gen"] = ctx.machines[np.argmax(gen_part[:, keep], axis=0)][order]
+    data["em_fraction"] = em_fraction[order]
+    block = per_machine[order]
+    for j, name in enumerate(columns):
+        data[name] = block[:, j]
+    frame = pd.DataFrame(data)
     return ModeTable(
-        frame=frame.reset_index(drop=True),
+        frame=frame,
         machines=tuple(int(k) for k in ctx.machines),
         decomposition=md,
     )
