@@ -344,10 +344,30 @@ def _exact(Yp: DataArray, r: int, svd: tuple[DataArray, FloatArray, DataArray]) 
     return _Reduced(_complex(mu), _complex(w), Ur, lift)
 
 
+def _leading_right_vectors(Z: DataArray, r: int) -> DataArray:
+    """The ``r`` leading right singular vectors of ``Z`` (columns), orthonormal.
+
+    For a wide ``Z`` (rows < columns) from the Hermitian eigen-decomposition of the small Gram
+    matrix ``Z Z^H = U S^2 U^H``: ``V_r = Z^H U_r S_r^-1``; faster than the SVD of ``Z`` at the
+    sizes of a DMD window. Only the subspace of ``V_r`` enters TLS DMD (``P = V_r V_r^H``).
+    Should the ``r``-th squared singular value fall below ``1e-12`` of the largest (where the
+    Gram matrix loses the digits) the SVD is used.
+    """
+    rows, cols = Z.shape
+    if rows < cols:
+        evals, U = np.linalg.eigh(Z @ Z.conj().T)
+        top = evals[::-1][:r]
+        if top[-1] > 1e-12 * top[0] and top[-1] > 0.0:
+            Ur = U[:, ::-1][:, :r]
+            V: DataArray = (Z.conj().T @ Ur) / np.sqrt(top)
+            return V
+    _, _, Zh = _thin_svd(Z)
+    return Zh[:r].conj().T
+
+
 def _tls(X: DataArray, Yp: DataArray, r: int) -> _Reduced:
     """TLS DMD: exact DMD of ``X P``, ``Y' P``; ``P = V_r V_r^H`` from the SVD of ``[X; Y']``."""
-    _, _, Zh = _thin_svd(np.vstack((X, Yp)))
-    Vr = Zh[:r].conj().T  # (m, r)
+    Vr = _leading_right_vectors(np.vstack((X, Yp)), r)  # (m, r)
     XV = X @ Vr  # X P = XV Vr^H
     YV = Yp @ Vr
     Ua, sa, Qh = _thin_svd(XV)  # X P = Ua Sa (Vr Qa)^H
