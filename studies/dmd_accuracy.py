@@ -23,6 +23,15 @@ simulation of the New England model. This study repeats that measurement:
    pairs them; its absolute errors ``|Re est - Re exact|`` and ``|Im est - Im exact|`` (1/s
    and rad/s) are averaged over every step and run.
 
+4. the estimators of ``tracked`` (:data:`TRACKED`: the DMD variants, ERA, optimized DMD and
+   the recursive sliding-window DMD) choose their rank by the optimal hard threshold of the
+   singular values and pick the inter-area pole by its mode shape (the largest MAC with the
+   exact closed-loop inter-area shape in the observed channels), as a black-box estimator
+   must; each window also gets its SNR, the energy of the inter-area component of the
+   observations (``2 Re(v w^H x)``, closed-loop eigenvectors) against that of the rest, so
+   that the errors are reported over every window and over those above the floor
+   (``snr_floor_db``), and per SNR bin.
+
 Verdict: on the paper's method (exact DMD, as the reward runs it) and the paper's noise,
 ``"holds"`` when both mean AEs are below the paper's 0.10 / 0.13 in both scenarios,
 ``"partly"`` when some of the four (two parts x two scenarios) are, ``"does not hold"`` when
@@ -43,6 +52,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+import scipy.linalg
 from numpy.typing import NDArray
 
 from baselines.lqr import design_plant, h2_problem
@@ -64,10 +74,16 @@ from toolbox.controllers import PAPER_ACTUATED, StaticGain
 from toolbox.dmd import METHODS, DmdInputError, Method, estimate_modes, pair_eigenvalues
 from toolbox.linear import LinearPlant, MechanicalNoise, simulate_linear
 from toolbox.modal import mode_table
+from toolbox.mode_tracking import track_mode
+from toolbox.streaming_dmd import SlidingDmd
+from toolbox.svd_rank import svht_rank
+from toolbox.sysid import era, optimized_dmd
 
 __all__ = [
     "NAME",
     "NOISE_FREE",
+    "SNR_BINS_DB",
+    "TRACKED",
     "PAPER_MEAN_AE_IMAG",
     "PAPER_MEAN_AE_REAL",
     "TITLE",
@@ -78,6 +94,7 @@ __all__ = [
     "dmd_task",
     "reward_label",
     "run",
+    "tracked_label",
 ]
 
 NAME = "dmd-accuracy"
@@ -94,9 +111,25 @@ _ENV = EnvConfig()
 NOISE_FREE = "H2 PMU feedback, no noise"
 
 
+#: Estimators whose inter-area pole is picked by its mode shape (MAC) at an SVD-chosen rank.
+TRACKED: tuple[str, ...] = ("exact", "tls", "fb", "hankel", "era", "optdmd", "recursive")
+#: Edges (dB) of the window-SNR bins of the ``errors_by_snr`` table.
+SNR_BINS_DB: tuple[float, ...] = (-np.inf, -10.0, -5.0, 0.0, 5.0, 10.0, np.inf)
+#: Tikhonov term of the recursive DMD: the scaled observations have one exact null direction
+#: (the mean speed is removed), which makes ``X X^T`` singular without it.
+RECURSIVE_RIDGE = 1e-8
+
+
 def reward_label(rank: int) -> str:
     """Row label of the reward's batched DMD."""
     return f"reward (exact DMD, rank {rank})"
+
+
+def tracked_label(method: str) -> str:
+    """Row label of an estimator of :data:`TRACKED` (rank by SVD, pole by mode shape)."""
+    if method == "recursive":
+        return "recursive DMD (full rank, by shape)"
+    return f"{method} (SVHT rank, by shape)"
 
 
 @dataclass(frozen=True)
@@ -126,6 +159,15 @@ class DmdAccuracyConfig:
     noise_free_reference : bool
         Add the wide-area scenario without noise, a reference that separates the error of DMD
         itself from that of the noise (not the paper's setting; no part of the verdict).
+    tracked : tuple of str
+        Estimators of :data:`TRACKED` run at a rank chosen by the optimal hard threshold of the
+        singular values (:func:`toolbox.svd_rank.svht_rank`; the recursive DMD at full rank)
+        whose inter-area pole is the one whose mode shape matches the exact closed-loop
+        inter-area shape best (:func:`toolbox.mode_tracking.track_mode`), not the one nearest
+        the exact eigenvalue.
+    snr_floor_db : float
+        Window SNR (energy of the inter-area component against the rest, dB) above which the
+        mode counts as above the noise floor (the ``*_above_floor`` columns).
     """
 
     case_name: str = "new-england"
@@ -138,6 +180,8 @@ class DmdAccuracyConfig:
     rank: int = _ENV.dmd_rank
     methods: tuple[Method, ...] = ("exact", "tls", "fb", "hankel")
     noise_free_reference: bool = True
+    tracked: tuple[str, ...] = ("hankel", "era", "recursive")
+    snr_floor_db: float = 0.0
 
     def __post_init__(self) -> None:
         if not (isinstance(self.runs, int) and self.runs >= 1):
@@ -166,6 +210,10 @@ class DmdAccuracyConfig:
             raise StudyError(
                 f"methods: expected a non-empty subset of {METHODS}, got {self.methods!r}"
             )
+        if any(m not in TRACKED for m in self.tracked):
+            raise StudyError(f"tracked: expected a subset of {TRACKED}, got {self.tracked!r}")
+        if not np.isfinite(self.snr_floor_db):
+            raise StudyError(f"snr_floor_db: expected a finite value, got {self.snr_floor_db!r}")
 
     @classmethod
     def quick(cls) -> DmdAccuracyConfig:
@@ -187,12 +235,17 @@ class Scenario:
         The exact closed-loop inter-area eigenvalue the estimates are paired with.
     noise_sigma_pu : float
         Standard deviation of the mechanical-power noise (pu).
+    right, left : ndarray of complex, shape (n,)
+        Right and left closed-loop eigenvectors of ``exact``, ``left^H right = 1``: the
+        inter-area component of a state is ``2 Re(right left^H x)``.
     """
 
     name: str
     controller: StaticGain | None
     exact: complex
     noise_sigma_pu: float
+    right: ComplexArray
+    left: ComplexArray
 
 
 @dataclass(frozen=True)
@@ -234,9 +287,12 @@ class DmdRun:
         Time of the newest sample of each window (s).
     estimates : dict of str to ndarray of complex, shape (W,)
         Per method (and the reward's DMD): the estimate nearest the exact eigenvalue (NaN where
-        the window gave none).
+        the window gave none); per tracked estimator, the pole picked by mode shape.
     exact : complex
         The exact eigenvalue.
+    snr_db : ndarray, shape (W,)
+        Window SNR: energy of the inter-area component of the observations against the energy
+        of the rest (the other modes and the noise they carry), dB.
     """
 
     scenario: str
@@ -244,6 +300,7 @@ class DmdRun:
     t_s: FloatArray
     estimates: dict[str, ComplexArray]
     exact: complex
+    snr_db: FloatArray
 
 
 @lru_cache(maxsize=4)
@@ -279,6 +336,61 @@ def dmd_task(task: DmdTask) -> DmdRun:
         return _estimates(task)
 
 
+def _svht(window: FloatArray, method: str, cfg: DmdAccuracyConfig) -> int:
+    """Rank of ``window`` by the optimal hard threshold of its (delay-embedded) singular values."""
+    probe = estimate_modes(window, cfg.dt_s, method="hankel" if method == "hankel" else "exact",
+                           rank=1)  # fmt: skip
+    rows = window.shape[0] * probe.delays
+    return svht_rank(probe.singular_values, (rows, window.shape[1] - probe.delays), minimum=2)
+
+
+def _tracked(window: FloatArray, method: str, cfg: DmdAccuracyConfig, shape: ComplexArray
+             ) -> complex:  # fmt: skip
+    """The inter-area pole of one window picked by mode shape, or NaN."""
+    try:
+        if method == "era":
+            res = era(window, cfg.dt_s)
+        elif method == "optdmd":
+            res = optimized_dmd(window, cfg.dt_s)
+        else:
+            res = estimate_modes(window, cfg.dt_s, method=method,  # type: ignore[arg-type]
+                                 rank=_svht(window, method, cfg))  # fmt: skip
+    except DmdInputError:
+        return complex(np.nan, np.nan)
+    return track_mode(res.eigenvalues, res.modes, shape).eigenvalue
+
+
+def _recursive(obs: FloatArray, cfg: DmdAccuracyConfig, shape: ComplexArray) -> ComplexArray:
+    """Per-step poles of the recursive sliding-window DMD, picked by mode shape."""
+    dmd = SlidingDmd(channels=obs.shape[1], window=cfg.window, dt_s=cfg.dt_s,
+                     ridge=RECURSIVE_RIDGE * cfg.window)  # fmt: skip
+    out = []
+    for row in obs:
+        dmd.step(row)
+        if dmd.operator is not None:
+            lam, shapes = dmd.eig()
+            out.append(track_mode(lam, shapes, shape).eigenvalue)
+    return np.array(out, dtype=np.complex128)
+
+
+def _snr_db(scene: Scenario, x: FloatArray, obs: FloatArray, scaling: GainScaling,
+            lin_c: FloatArray, window: int) -> FloatArray:  # fmt: skip
+    """Window SNR (dB) of the inter-area component of the observations against the rest."""
+    x_ia = 2.0 * np.real(np.outer(x @ scene.left.conj(), scene.right))  # (T, n)
+    obs_ia = scaling.observation(x_ia @ lin_c.T)
+    signal = np.convolve((obs_ia**2).sum(axis=1), np.ones(window), mode="valid")
+    rest = np.convolve(((obs - obs_ia) ** 2).sum(axis=1), np.ones(window), mode="valid")
+    with np.errstate(divide="ignore"):
+        return np.asarray(10.0 * np.log10(signal / np.maximum(rest, 1e-300)), dtype=np.float64)
+
+
+def _shape(scene: Scenario, scaling: GainScaling, lin_c: FloatArray) -> ComplexArray:
+    """The inter-area mode shape as the observations see it (complex, per channel)."""
+    y = lin_c @ scene.right
+    return np.asarray(scaling.observation(y.real) + 1j * scaling.observation(y.imag),
+                      dtype=np.complex128)  # fmt: skip
+
+
 def _estimates(task: DmdTask) -> DmdRun:
     cfg = task.config
     lin = plant(task.case_name).lin
@@ -290,11 +402,11 @@ def _estimates(task: DmdTask) -> DmdRun:
     )
     scaling = GainScaling.from_config(_ENV, n_mac=len(lin.machine_numbers))
     obs = scaling.observation(traj.y)  # (T, m): what the agent's reward sees
+    labels = (*cfg.methods, reward_label(cfg.rank), *(tracked_label(m) for m in cfg.tracked))
     if obs.shape[0] < cfg.window:
         empty = np.zeros(0, dtype=np.complex128)
-        labels = (*cfg.methods, reward_label(cfg.rank))
         return DmdRun(scene.name, scene.noise_sigma_pu, np.zeros(0),
-                      {k: empty for k in labels}, scene.exact)  # fmt: skip
+                      {k: empty for k in labels}, scene.exact, np.zeros(0))  # fmt: skip
     windows = np.lib.stride_tricks.sliding_window_view(obs, cfg.window, axis=0)  # (W, m, T)
     estimates: dict[str, ComplexArray] = {}
     for method in cfg.methods:
@@ -303,8 +415,26 @@ def _estimates(task: DmdTask) -> DmdRun:
         ])  # fmt: skip
     batched = dmd_eigenvalues(windows.transpose(0, 2, 1), cfg.dt_s, rank=cfg.rank)
     estimates[reward_label(cfg.rank)] = np.array([_nearest(lam, scene.exact) for lam in batched])
+    shape = _shape(scene, scaling, lin.C)
+    for name in cfg.tracked:
+        if name == "recursive":
+            estimates[tracked_label(name)] = _recursive(obs, cfg, shape)
+        else:
+            estimates[tracked_label(name)] = np.array(
+                [_tracked(w, name, cfg, shape) for w in windows], dtype=np.complex128
+            )
+    snr = _snr_db(scene, np.asarray(traj.x), obs, scaling, lin.C, cfg.window)
     return DmdRun(scene.name, scene.noise_sigma_pu, traj.t_s[cfg.window - 1 :], estimates,
-                  scene.exact)  # fmt: skip
+                  scene.exact, snr)  # fmt: skip
+
+
+def _closed_loop_vectors(a_cl: FloatArray, exact: complex) -> tuple[ComplexArray, ComplexArray]:
+    """Right and left eigenvectors of ``exact`` in ``a_cl``, scaled to ``left^H right = 1``."""
+    lam, vl, vr = scipy.linalg.eig(a_cl, left=True, right=True)
+    i = int(np.argmin(np.abs(lam - exact)))
+    right, left = vr[:, i], vl[:, i]
+    left = left / np.conj(left.conj() @ right)
+    return right.astype(np.complex128), left.astype(np.complex128)
 
 
 def _scenarios(cfg: DmdAccuracyConfig) -> list[Scenario]:
@@ -318,10 +448,14 @@ def _scenarios(cfg: DmdAccuracyConfig) -> list[Scenario]:
     lam, _, _ = static_gain_spectrum(lin, gain)
     upper = lam[lam.imag > 0]
     closed_ia = complex(upper[pair_eigenvalues(upper, [open_ia]).indices[0]])
-    out = [Scenario("PSS only", None, open_ia, cfg.noise_sigma_pu),
-           Scenario("H2 PMU feedback", gain, closed_ia, cfg.noise_sigma_pu)]  # fmt: skip
+    cols = [lin.exciter_gens.index(g) for g in gain.actuated]
+    a_cl = lin.A - lin.B_vref[:, cols] @ gain.K @ lin.C  # as static_gain_spectrum
+    open_v = _closed_loop_vectors(lin.A, open_ia)
+    closed_v = _closed_loop_vectors(a_cl, closed_ia)
+    out = [Scenario("PSS only", None, open_ia, cfg.noise_sigma_pu, *open_v),
+           Scenario("H2 PMU feedback", gain, closed_ia, cfg.noise_sigma_pu, *closed_v)]  # fmt: skip
     if cfg.noise_free_reference and cfg.noise_sigma_pu > 0:
-        out.append(Scenario(NOISE_FREE, gain, closed_ia, 0.0))
+        out.append(Scenario(NOISE_FREE, gain, closed_ia, 0.0, *closed_v))
     return out
 
 
@@ -332,13 +466,19 @@ def _errors(runs: list[DmdRun], label: str) -> tuple[FloatArray, FloatArray]:
     return np.abs(est.real - exact.real), np.abs(est.imag - exact.imag)
 
 
-def _table(runs: list[DmdRun], labels: list[str]) -> pd.DataFrame:
+def _mean(values: FloatArray) -> float:
+    return float(values.mean()) if values.size else float("nan")
+
+
+def _table(runs: list[DmdRun], labels: list[str], floor_db: float) -> pd.DataFrame:
     rows = []
     for scenario in dict.fromkeys(r.scenario for r in runs):
         mine = [r for r in runs if r.scenario == scenario]
         for label in labels:
             ae_re, ae_im = _errors(mine, label)
             ok = np.isfinite(ae_re) & np.isfinite(ae_im)
+            snr = np.concatenate([r.snr_db for r in mine])
+            above = snr >= floor_db
             rows.append({
                 "scenario": scenario,
                 "noise_sigma_pu": mine[0].noise_sigma_pu,
@@ -353,12 +493,63 @@ def _table(runs: list[DmdRun], labels: list[str]) -> pd.DataFrame:
                 "median_ae_imag": float(np.median(ae_im[ok])) if ok.any() else np.nan,
                 "p90_ae_real": float(np.quantile(ae_re[ok], 0.9)) if ok.any() else np.nan,
                 "p90_ae_imag": float(np.quantile(ae_im[ok], 0.9)) if ok.any() else np.nan,
+                "median_snr_db": float(np.median(snr)) if snr.size else np.nan,
+                "windows_above_floor": int(above.sum()),
+                "missing_above_floor": int((above & ~ok).sum()),
+                "mean_ae_real_above_floor": _mean(ae_re[ok & above]),
+                "mean_ae_imag_above_floor": _mean(ae_im[ok & above]),
             })  # fmt: skip
     table = pd.DataFrame(rows)
     table["meets_paper"] = (table["mean_ae_real"] < PAPER_MEAN_AE_REAL) & (
         table["mean_ae_imag"] < PAPER_MEAN_AE_IMAG
     )
     return table
+
+
+def _by_snr(runs: list[DmdRun], labels: list[str]) -> pd.DataFrame:
+    """Mean AEs per scenario, method and window-SNR bin (:data:`SNR_BINS_DB`)."""
+    rows = []
+    edges = np.asarray(SNR_BINS_DB)
+    for scenario in dict.fromkeys(r.scenario for r in runs):
+        mine = [r for r in runs if r.scenario == scenario]
+        snr = np.concatenate([r.snr_db for r in mine])
+        for label in labels:
+            ae_re, ae_im = _errors(mine, label)
+            ok = np.isfinite(ae_re) & np.isfinite(ae_im)
+            for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+                sel = (snr >= lo) & (snr < hi)
+                rows.append({"scenario": scenario, "method": label, "snr_lo_db": lo,
+                             "snr_hi_db": hi, "windows": int(sel.sum()),
+                             "missing": int((sel & ~ok).sum()),
+                             "mean_ae_real": _mean(ae_re[sel & ok]),
+                             "mean_ae_imag": _mean(ae_im[sel & ok])})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def _snr_figure(by_snr: pd.DataFrame) -> plt.Figure:
+    """Mean AE of the real and imaginary parts against the window SNR, per scenario and method."""
+    scenarios = list(dict.fromkeys(by_snr["scenario"]))
+    fig, axes = plt.subplots(len(scenarios), 2, figsize=(10, 3.1 * len(scenarios)),
+                             squeeze=False)  # fmt: skip
+    colours = plt.get_cmap("tab10")
+    for row, scenario in enumerate(scenarios):
+        mine = by_snr[(by_snr["scenario"] == scenario) & (by_snr["windows"] > 0)]
+        for col, part in enumerate(("real", "imag")):
+            ax = axes[row, col]
+            for k, (label, group) in enumerate(mine.groupby("method", sort=False)):
+                lo = np.maximum(group["snr_lo_db"].to_numpy(), -15.0)
+                hi = np.minimum(group["snr_hi_db"].to_numpy(), 15.0)
+                ax.plot(0.5 * (lo + hi), group[f"mean_ae_{part}"], "o-", ms=3, lw=1.0,
+                        color=colours(k % 10), label=str(label))  # fmt: skip
+            ax.axhline(0.05, ls="--", color="k", lw=0.8, label="goal 0.05")
+            ax.set_yscale("log")
+            ax.set_xlabel("window SNR of the inter-area component (dB, bin centre)")
+            ax.set_ylabel(f"mean AE, {part} part")
+            ax.set_title(f"{scenario}: {part} part", fontsize=10)
+            ax.grid(alpha=0.3, which="both")
+            ax.legend(fontsize=6, loc="best")
+    fig.tight_layout()
+    return fig
 
 
 def _figure(runs: list[DmdRun], labels: list[str]) -> plt.Figure:
@@ -412,7 +603,9 @@ def run(ctx: StudyContext, config: DmdAccuracyConfig | None = None) -> StudyResu
     -------
     StudyResult
         Table ``errors`` (per scenario and method: mean, median and 90th-percentile AE of the
-        real and imaginary parts); figure ``ae_over_time.png`` (Fig. 3).
+        real and imaginary parts, over every window and over the windows whose SNR is at least
+        ``snr_floor_db``); table ``errors_by_snr`` (mean AEs per window-SNR bin); figures
+        ``ae_over_time.png`` (Fig. 3) and ``ae_vs_snr.png``.
     """
     cfg = config if config is not None else (
         DmdAccuracyConfig.quick() if ctx.quick else DmdAccuracyConfig()
@@ -432,8 +625,11 @@ def _study(ctx: StudyContext, cfg: DmdAccuracyConfig) -> StudyResult:
     ]
     runs = parallel_map(dmd_task, tasks, executor=ctx.executor)
     labels = [*cfg.methods, reward_label(cfg.rank)]
-    table = _table(runs, labels)
-    figure = save_figure(_figure(runs, labels), folder / "ae_over_time.png")
+    tracked = [tracked_label(m) for m in cfg.tracked]
+    table = _table(runs, [*labels, *tracked], cfg.snr_floor_db)
+    by_snr = _by_snr(runs, [*labels, *tracked])
+    figure = save_figure(_figure(runs, [*labels, *tracked]), folder / "ae_over_time.png")
+    snr_figure = save_figure(_snr_figure(by_snr), folder / "ae_vs_snr.png")
     numbers = _numbers(table, cfg)
     verdict, summary = _verdict(table, cfg)
     return StudyResult(
@@ -441,8 +637,8 @@ def _study(ctx: StudyContext, cfg: DmdAccuracyConfig) -> StudyResult:
         title=TITLE,
         summary=summary,
         verdict=verdict,
-        tables={"errors": table},
-        figures=(figure,),
+        tables={"errors": table, "errors_by_snr": by_snr},
+        figures=(figure, snr_figure),
         numbers=numbers,
         wall_s=time.perf_counter() - started,
     )
@@ -461,6 +657,8 @@ def _numbers(table: pd.DataFrame, cfg: DmdAccuracyConfig) -> dict[str, Any]:
         tag = f"{_key(str(row['scenario']))}__{_key(str(row['method']))}"
         out[f"mean_ae_real__{tag}"] = float(row["mean_ae_real"])
         out[f"mean_ae_imag__{tag}"] = float(row["mean_ae_imag"])
+        out[f"mean_ae_real_above_floor__{tag}"] = float(row["mean_ae_real_above_floor"])
+        out[f"mean_ae_imag_above_floor__{tag}"] = float(row["mean_ae_imag_above_floor"])
     for scenario, group in table.groupby("scenario", sort=False):
         out[f"exact_interarea__{_key(str(scenario))}"] = complex(
             float(group["exact_real"].iloc[0]), float(group["exact_imag"].iloc[0])
@@ -489,6 +687,21 @@ def _verdict(table: pd.DataFrame, cfg: DmdAccuracyConfig) -> tuple[Verdict, str]
             f"{best['method'] if best is not None else 'none'}"
         )
     met = int(checks.sum())
+    floor = []
+    for scenario, group in table.groupby("scenario", sort=False):
+        total = (group["mean_ae_real_above_floor"] + group["mean_ae_imag_above_floor"]).to_numpy()
+        if np.isfinite(total).any():
+            best = group.iloc[int(np.nanargmin(total))]
+            floor.append(
+                f"{scenario}: {best['method']} {best['mean_ae_real_above_floor']:.3f} / "
+                f"{best['mean_ae_imag_above_floor']:.3f} over {int(best['windows_above_floor'])} "
+                f"windows"
+            )
+    above = (
+        f" Above the floor (window SNR >= {cfg.snr_floor_db:g} dB) the most accurate: "
+        + "; ".join(floor) + "."
+        if floor else ""
+    )  # fmt: skip
     return verdict, (
         f"Mean absolute errors (real / imaginary part, 1/s and rad/s) of the DMD estimate of "
         f"the inter-area eigenvalue at every step of {cfg.runs} ringdowns of {cfg.t_end_s:g} s "
@@ -498,5 +711,5 @@ def _verdict(table: pd.DataFrame, cfg: DmdAccuracyConfig) -> tuple[Verdict, str]
         f"With the paper's noise (sigma = {cfg.noise_sigma_pu:g} pu) the reward's exact DMD "
         f"meets the paper's bounds (mean AE below {PAPER_MEAN_AE_REAL:g} real and "
         f"{PAPER_MEAN_AE_IMAG:g} imaginary) in {met} of {checks.size} checks (2 parts x "
-        f"{len(paper)} scenarios): {verdict}."
+        f"{len(paper)} scenarios): {verdict}." + above
     )

@@ -23,6 +23,7 @@ from toolbox.modal import mode_table
 
 QUICK = dmd.DmdAccuracyConfig.quick()
 REWARD = dmd.reward_label(QUICK.rank)
+TRACKED = [dmd.tracked_label(m) for m in QUICK.tracked]
 
 
 @pytest.fixture(scope="module")
@@ -42,15 +43,17 @@ def test_files_exist(result: StudyResult, out: Path) -> None:
     assert result.name == dmd.NAME == "dmd-accuracy"
     for suffix in (".csv", ".md", ".tex"):
         assert (folder / f"errors{suffix}").is_file()
-    (fig,) = result.figures
+    fig, snr_fig = result.figures
     assert fig.name == "ae_over_time.png" and fig.is_file() and fig.stat().st_size > 10_000
+    assert snr_fig.name == "ae_vs_snr.png" and snr_fig.is_file()
+    assert (folder / "errors_by_snr.csv").is_file()
     doc = json.loads((folder / "numbers.json").read_text())
     assert doc["study"] == "dmd-accuracy" and doc["verdict"] == result.verdict
 
 
 def test_every_method_in_every_scenario(result: StudyResult) -> None:
     table = result.tables["errors"]
-    labels = [*QUICK.methods, REWARD]
+    labels = [*QUICK.methods, REWARD, *TRACKED]
     assert set(table["scenario"]) == {"PSS only", "H2 PMU feedback", dmd.NOISE_FREE}
     sigma = dict(zip(table["scenario"], table["noise_sigma_pu"], strict=False))
     assert sigma == {"PSS only": 0.01, "H2 PMU feedback": 0.01, dmd.NOISE_FREE: 0.0}
@@ -59,8 +62,10 @@ def test_every_method_in_every_scenario(result: StudyResult) -> None:
     steps = round(QUICK.t_end_s / QUICK.dt_s) + 1
     assert (table["windows"] == QUICK.runs * (steps - QUICK.window + 1)).all()
     assert (table["missing"] == 0).all()
+    assert (table["windows_above_floor"] <= table["windows"]).all()
     cols = ["mean_ae_real", "mean_ae_imag", "median_ae_real", "p90_ae_imag"]
     assert finite_frame(table, cols) and (table[cols] > 0).all().all()
+    assert finite_frame(table, ["median_snr_db"])
     expected = (table["mean_ae_real"] < dmd.PAPER_MEAN_AE_REAL) & (
         table["mean_ae_imag"] < dmd.PAPER_MEAN_AE_IMAG
     )
@@ -97,6 +102,30 @@ def test_reward_dmd_is_exact_dmd(result: StudyResult) -> None:
             assert table.loc[(scenario, REWARD), col] == pytest.approx(exact, rel=1e-6)
 
 
+def test_errors_above_the_floor_and_by_snr(result: StudyResult) -> None:
+    table = result.tables["errors"]
+    by_snr = result.tables["errors_by_snr"]
+    for (scenario, method), group in by_snr.groupby(["scenario", "method"]):
+        row = table[(table["scenario"] == scenario) & (table["method"] == method)].iloc[0]
+        assert int(group["windows"].sum()) == int(row["windows"])
+        above = group[group["snr_lo_db"] >= QUICK.snr_floor_db]
+        assert int(above["windows"].sum()) == int(row["windows_above_floor"])
+        w = above["windows"].to_numpy()
+        if w.sum() > 0:
+            weighted = np.nansum(above["mean_ae_real"].to_numpy() * w) / w.sum()
+            assert weighted == pytest.approx(row["mean_ae_real_above_floor"], rel=1e-9)
+    # the ringdown decays: under PSS only the SNR of the first window beats the last
+    assert "Above the floor" in result.summary
+
+
+def test_snr_of_a_noise_free_single_mode_ringdown_is_infinite() -> None:
+    cfg = dmd.DmdAccuracyConfig(runs=1, t_end_s=2.4, noise_sigma_pu=0.0, rank=2,
+                                tracked=("era", "recursive"))  # fmt: skip
+    res = dmd.dmd_task(_pss_task(cfg, seed=5))
+    assert (res.snr_db > 100).all()  # the run holds the inter-area mode alone
+    assert np.abs(res.estimates[dmd.tracked_label("era")] - res.exact).max() < 1e-6
+
+
 def test_verdict_follows_the_numbers(result: StudyResult) -> None:
     rows = result.tables["errors"]
     rows = rows[(rows["method"] == REWARD) & (rows["noise_sigma_pu"] == QUICK.noise_sigma_pu)]
@@ -113,27 +142,29 @@ def _pss_task(cfg: dmd.DmdAccuracyConfig, seed: int) -> dmd.DmdTask:
     lin = plant().lin
     ia = mode_table(lin).interarea()
     x0 = ringdown_states(lin, count=1, seed=seed)[0]
-    scene = dmd.Scenario("PSS only", None, complex(ia["real"], ia["imag"]), cfg.noise_sigma_pu)
+    exact = complex(ia["real"], ia["imag"])
+    right, left = dmd._closed_loop_vectors(lin.A, exact)
+    scene = dmd.Scenario("PSS only", None, exact, cfg.noise_sigma_pu, right, left)
     return dmd.DmdTask("new-england", scene, x0, seed, cfg)
 
 
 def test_noise_free_ringdown_of_one_mode_is_recovered_exactly() -> None:
     # a ringdown on the inter-area eigenvector without noise holds that mode alone: every
     # method recovers its eigenvalue from rank-2 DMD to rounding
-    cfg = dmd.DmdAccuracyConfig(runs=1, t_end_s=3.0, noise_sigma_pu=0.0, rank=2)
+    cfg = dmd.DmdAccuracyConfig(runs=1, t_end_s=3.0, noise_sigma_pu=0.0, rank=2, tracked=())
     res = dmd.dmd_task(_pss_task(cfg, seed=5))
     assert res.t_s.size == 151 - cfg.window + 1
     for label, est in res.estimates.items():
         assert np.abs(est - res.exact).max() < 1e-6, label
     # at rank 4 those windows hold too little data: no estimate, reported as missing (NaN)
-    res4 = dmd.dmd_task(_pss_task(dmd.DmdAccuracyConfig(runs=1, t_end_s=2.4, noise_sigma_pu=0.0),
-                                  seed=5))  # fmt: skip
+    res4 = dmd.dmd_task(_pss_task(dmd.DmdAccuracyConfig(runs=1, t_end_s=2.4, noise_sigma_pu=0.0,
+                                                        tracked=()), seed=5))  # fmt: skip
     for est in res4.estimates.values():
         assert est.size == 121 - 100 + 1 and np.isnan(est).all()
 
 
 def test_task_is_deterministic() -> None:
-    cfg = dmd.DmdAccuracyConfig(runs=1, t_end_s=2.4, methods=("exact",))
+    cfg = dmd.DmdAccuracyConfig(runs=1, t_end_s=2.4, methods=("exact",), tracked=("era",))
     a = dmd.dmd_task(_pss_task(cfg, seed=2))
     b = dmd.dmd_task(_pss_task(cfg, seed=2))
     c = dmd.dmd_task(_pss_task(cfg, seed=3))
@@ -153,3 +184,7 @@ def test_config_errors_name_the_argument() -> None:
         dmd.DmdAccuracyConfig(methods=("svd",))  # type: ignore[arg-type]
     with pytest.raises(StudyError, match="noise_sigma_pu"):
         dmd.DmdAccuracyConfig(noise_sigma_pu=-0.01)
+    with pytest.raises(StudyError, match="tracked"):
+        dmd.DmdAccuracyConfig(tracked=("svd",))
+    with pytest.raises(StudyError, match="snr_floor_db"):
+        dmd.DmdAccuracyConfig(snr_floor_db=float("nan"))
