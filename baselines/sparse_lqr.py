@@ -385,17 +385,20 @@ def _minimize(
             slope = _dot(g, d)
         if -slope <= 2.0 * tol * max(abs(phi), 1e-300):
             break
+        # Backtracking on the full local model (Schur form, both Lyapunov solutions and the
+        # gradient) rather than on the cost alone: the accepted trial is the next iterate's
+        # state, which saves one Schur decomposition and one Sylvester solve per iteration.
         step = 1.0
+        nxt = None
         while step >= MIN_STEP:
-            if obj.value(K + step * d) <= phi + ARMIJO * step * slope:
+            trial = obj.local(K + step * d)
+            if trial is not None and trial[1] <= phi + ARMIJO * step * slope:
+                nxt = trial
                 break
             step *= 0.5
-        else:
+        if nxt is None:
             break  # no decrease left at the precision of the cost
         K = K + step * d
-        nxt = obj.local(K)
-        if nxt is None:  # pragma: no cover - the line search accepted only finite costs
-            raise RuntimeError("line search left the stabilizing set")
         state = nxt
         if step == 1.0 and phi - state[1] <= tol * max(abs(phi), 1e-300):
             break  # a full step that gains less than the precision of the cost

@@ -258,9 +258,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         timings.append(andes_timing)
         by_what = {t.what: t for t in timings}
         for key in ("model", "full"):
-            ratios[f"andes/ours ({key})"] = (
-                andes_timing.median_ms / by_what[f"ours ({key})"].median_ms
-            )
+            ours = by_what[f"ours ({key})"]
+            ratios[f"andes/ours ({key})"] = andes_timing.median_ms / ours.median_ms
+            # the minima: each side's least-disturbed call, steadier than the medians when
+            # other processes share the cores
+            ratios[f"andes/ours ({key}, minima)"] = andes_timing.min_ms / ours.min_ms
     print_table(timings)
     print()
     model, jac = timings[0], timings[2]
@@ -273,7 +275,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             for name, m in andes_extra["dynamic_models"].items()
         )
         for name, ratio in ratios.items():
-            print(f"{name}: {ratio:.2f} (medians)")
+            kind = "minima" if "minima" in name else "medians"
+            print(f"{name.replace(', minima', '')}: {ratio:.2f} ({kind}; target >= 5)")
         print(
             f"andes {andes_extra['andes_version']}, {andes_extra['case']}: "
             f"{andes_timing.states} states in the reduced state matrix "

@@ -39,6 +39,9 @@ from toolbox.dynamics import build_model
 from toolbox.linearize import linearize
 from toolbox.pss import tuned_pss
 
+#: Target of a 12-gamma path (s), PMU and full state alike.
+TARGET_S = 60.0
+
 
 def _blas_threads() -> str:
     try:
@@ -68,6 +71,7 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=3, help="runs of the PMU path (median)")
     parser.add_argument("--count", type=int, default=12, help="gamma values of each path")
     parser.add_argument("--state", action="store_true", help="also the full-state path (slow)")
+    parser.add_argument("--state-runs", type=int, default=1, help="runs of the full-state path")
     parser.add_argument("--json", default=None, help="write the numbers to this file")
     args = parser.parse_args()
     print(f"cores {os.cpu_count()}; BLAS: {_blas_threads()}")
@@ -99,7 +103,7 @@ def main() -> None:
     print(
         f"path of {len(path.designs)} gamma values (+ gamma = 0): median "
         f"{statistics.median(times):.2f} s, min {min(times):.2f} s over {len(times)} runs "
-        "(target 60 s)"
+        f"(target {TARGET_S:g} s; median / target {statistics.median(times) / TARGET_S:.2f})"
     )
     warm = statistics.median(solves[1:] or solves)
     print(
@@ -143,10 +147,12 @@ def main() -> None:
 
     if args.state:
         state = h2_problem(plant, feedback="state")
-        times_s, spath = _path_runs(state, args.count, 1)
+        times_s, spath = _path_runs(state, args.count, max(1, args.state_runs))
+        med = statistics.median(times_s)
         print(
-            f"\nfull-state feedback, generators 4-7: path of {len(spath.designs)} gamma values "
-            f"in {times_s[0]:.1f} s"
+            f"\nfull-state feedback, generators 4-7: path of {len(spath.designs)} gamma values: "
+            f"median {med:.1f} s, min {min(times_s):.1f} s over {len(times_s)} runs (target "
+            f"{TARGET_S:g} s; median / target {med / TARGET_S:.2f})"
         )
         print(_table(spath.table()))
         report["state_path"] = {"times_s": times_s, **spath.to_record()}
