@@ -60,20 +60,32 @@ class Actor(nn.Module):
     ----------
     obs_dim, act_dim, hidden : int
         Sizes of the input, output and hidden layer.
+    zero_output : bool
+        Start the output layer at exactly zero, so that the first policy is ``a = 0``
+        everywhere: the base gain of the ``"residual"`` and ``"scheduled"`` actions
+        (:class:`drl.env.ActionMap`). Otherwise uniform in ``+-3e-3`` (Lillicrap et al.).
 
     Examples
     --------
     >>> _ = torch.manual_seed(0)
     >>> Actor(19, 76, 64)(torch.zeros(5, 19)).shape
     torch.Size([5, 76])
+    >>> float(Actor(19, 4, 64, zero_output=True)(torch.randn(3, 19)).abs().max())
+    0.0
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: int) -> None:
+    def __init__(
+        self, obs_dim: int, act_dim: int, hidden: int, *, zero_output: bool = False
+    ) -> None:
         super().__init__()
         self.hidden = nn.Linear(obs_dim, hidden)
         self.out = nn.Linear(hidden, act_dim)
-        nn.init.uniform_(self.out.weight, -FINAL_INIT, FINAL_INIT)
-        nn.init.uniform_(self.out.bias, -FINAL_INIT, FINAL_INIT)
+        if zero_output:
+            nn.init.zeros_(self.out.weight)
+            nn.init.zeros_(self.out.bias)
+        else:
+            nn.init.uniform_(self.out.weight, -FINAL_INIT, FINAL_INIT)
+            nn.init.uniform_(self.out.bias, -FINAL_INIT, FINAL_INIT)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Actions in ``(-1, 1)`` for observations of shape ``(..., obs_dim)``."""
@@ -140,7 +152,13 @@ _PARTS = ("actor", "critic", "actor_target", "critic_target", "actor_opt", "crit
 
 
 def make_networks(
-    obs_dim: int, act_dim: int, *, hidden: int, actor_lr: float, critic_lr: float
+    obs_dim: int,
+    act_dim: int,
+    *,
+    hidden: int,
+    actor_lr: float,
+    critic_lr: float,
+    zero_output: bool = False,
 ) -> DDPGNetworks:
     """Fresh networks (targets equal to the learned ones) and Adam optimizers.
 
@@ -152,6 +170,8 @@ def make_networks(
         Width of the hidden layer of both networks.
     actor_lr, critic_lr : float
         Adam learning rates (the paper's 1e-4 for both).
+    zero_output : bool
+        Start the actor at ``a = 0`` exactly (:class:`Actor`).
 
     Returns
     -------
@@ -164,7 +184,7 @@ def make_networks(
     for name, lr in (("actor_lr", actor_lr), ("critic_lr", critic_lr)):
         if not (np.isfinite(lr) and lr > 0):
             raise ValueError(f"{name}: expected a finite value > 0, got {lr!r}")
-    actor = Actor(obs_dim, act_dim, hidden)
+    actor = Actor(obs_dim, act_dim, hidden, zero_output=zero_output)
     critic = Critic(obs_dim, act_dim, hidden)
     actor_target, critic_target = copy.deepcopy(actor), copy.deepcopy(critic)
     for p in (*actor_target.parameters(), *critic_target.parameters()):

@@ -81,6 +81,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import lru_cache
+from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
 import gymnasium as gym
@@ -90,7 +91,7 @@ from numpy.typing import ArrayLike, NDArray
 from drl.reward import dmd_eigenvalues, j_value
 from toolbox.case import load_case
 from toolbox.closedloop import ringdown_states
-from toolbox.controllers import PAPER_ACTUATED
+from toolbox.controllers import PAPER_ACTUATED, ControllerError, load_static_gain
 from toolbox.dynamics import build_model
 from toolbox.linear import ANGLE_LIMIT_RAD, LinearPlant
 from toolbox.linearize import LinearModel, linearize
@@ -100,7 +101,13 @@ from toolbox.objective import JForm, electromechanical_eigenvalues
 from toolbox.pss import tuned_pss
 
 __all__ = [
+    "DEFAULT_BASE_GAIN",
     "ENV_ID",
+    "ActionKind",
+    "ActionMap",
+    "PenaltyKind",
+    "SafetyKind",
+    "ScheduleKind",
     "NOISE_STREAM",
     "BatchState",
     "EigenSource",
@@ -115,7 +122,10 @@ __all__ = [
     "advance",
     "build_system",
     "initial_batch",
+    "load_base_gain",
     "noise_generator",
+    "shield_action",
+    "unstable_penalty",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -123,6 +133,8 @@ ComplexArray = NDArray[np.complex128]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
 
+#: ``P`` below this counts as this in the ``"p_decay"`` reward (far below any swing of interest).
+P_FLOOR = 1e-12
 #: The registered id (see :mod:`drl`).
 ENV_ID = "iao/NewEngland-v0"
 #: Second word of the noise generator's seed, ``default_rng([episode_seed, NOISE_STREAM])``.
@@ -130,7 +142,11 @@ NOISE_STREAM = 1
 
 EigenSource = Literal["dmd", "exact"]
 ModeSet = Literal["interarea", "electromechanical"]
-RewardKind = Literal["j", "p_index"]
+RewardKind = Literal["j", "p_index", "p_decay"]
+ActionKind = Literal["full", "residual", "scheduled"]
+PenaltyKind = Literal["fixed", "remaining"]
+ScheduleKind = Literal["rows", "rows-split"]
+SafetyKind = Literal["terminate", "shield"]
 
 
 class EnvConfigError(ValueError):
@@ -179,9 +195,15 @@ class EnvConfig:
         Weights of ``J`` (real-part and imaginary-part terms).
     normalize_j : bool
         Divide ``J`` by its open-loop value ``J_0``.
-    reward : {"j", "p_index"}
-        ``"j"`` (the paper's ``-J(K(t))``) or ``"p_index"`` (``-P(t_{k+1}) / p_scale``, eq. (23)
-        on the next measurement; an addition of this project, module docstring).
+    reward : {"j", "p_index", "p_decay"}
+        ``"j"`` (the paper's ``-J(K(t))``), ``"p_index"`` (``-P(t_{k+1}) / p_scale``, eq. (23)
+        on the next measurement; an addition of this project, module docstring) or
+        ``"p_decay"``: ``log(P(t_k) / P(t_{k+h}))``, the decay of ``P`` over the decision
+        (``h = hold_steps`` intervals; an addition of this project). Its sum over an episode
+        is ``log(P(0) / P(T))`` whatever the amplitude, so the return measures how fast the
+        swing dies out (the damping the controller adds), the same number for a small and a
+        large ringdown, and one decision's effect on it is of the order of the reward itself,
+        where under ``"p_index"`` it is a small part of a return dominated by the amplitude.
     p_scale : float
         Divisor of ``P`` in the ``"p_index"`` reward (0.015: about the stationary ``P`` of
         PSS-only control under the ``sigma = 0.01`` noise, so that it earns about ``-1`` per step).
@@ -197,6 +219,65 @@ class EnvConfig:
         ``"dmd"``: threshold of the largest estimated real part (1/s).
     dmd_patience : int
         ``"dmd"``: consecutive steps above the threshold that declare instability.
+    action : {"full", "residual", "scheduled"}
+        How an action becomes the gain (:class:`ActionMap`): ``"full"`` the paper's
+        ``K = k_max A_k S^-1 P``; ``"residual"`` ``K = K_0 + k_res A_k S^-1 P`` around the base
+        gain; ``"scheduled"`` one multiplier per actuated generator on the rows of the base
+        gain, ``K = diag(1 + s a) K_0``.
+    base_gain : str
+        Gain file (``iao design``'s ``.npz``) of ``K_0`` for ``"residual"`` and
+        ``"scheduled"``; ``""`` is the packaged H2 PMU design of the paper's generators 4–7
+        (:data:`DEFAULT_BASE_GAIN`).
+    residual_scale : float
+        ``k_res`` of ``"residual"`` (pu of exciter reference per unit of scaled measurement).
+    schedule_span : float
+        ``s`` of ``"scheduled"``: each scheduled block of ``K_0`` is scaled by a factor in
+        ``[1 - s, 1 + s]``.
+    schedule : {"rows", "rows-split"}
+        The blocks of ``"scheduled"``: ``"rows"``, one multiplier per actuated generator
+        (``K = diag(1 + s a) K_0``, ``p`` actions); ``"rows-split"``, one for the angle columns
+        and one for the speed columns of each row (``2 p`` actions). On 20 nominal ringdowns the
+        best constant multipliers of ``K_H2`` reach ``P/P_PSS`` 0.635 with ``"rows"`` and 0.607
+        with ``"rows-split"`` (against 0.670 for ``K_H2``), so ``"rows-split"`` leaves the
+        scheduler more to gain.
+    penalty : {"fixed", "remaining"}
+        The reward of the step that ends an episode unstable: ``"fixed"`` is
+        ``-unstable_penalty`` (the paper's -300); ``"remaining"`` is ``-unstable_step_cost``
+        for this and every step the episode would still have had, discounted with
+        ``discount``: ``-c (1 - gamma^(T - k)) / (1 - gamma)`` at step ``k`` of ``T``, so that
+        ending unstable costs at least as much as the worst stable tail (module docstring).
+    unstable_step_cost : float
+        ``c`` of the ``"remaining"`` penalty, per step (in reward units).
+    discount : float
+        ``gamma`` of the ``"remaining"`` penalty; the trainer requires its own ``gamma``.
+    gain_change_cost : float
+        Weight of ``mean((a_k - a_{k-1})^2)`` subtracted from the reward (the cost of moving
+        the gain: communication and actuator wear; 0: none). The first step is charged for
+        its distance to the base (``a = 0``).
+    stability_check_every : int
+        ``"exact"``: the frozen-gain spectrum is computed on the first decision and then
+        every this many decisions (1: every one); divergence is checked on every interval.
+    safety : {"terminate", "shield"}
+        What an action whose frozen gain is unstable does (``eigen_source="exact"``):
+        ``"terminate"`` ends the episode with the ``penalty``; ``"shield"`` never applies it:
+        the action is halved towards the base (``a = 0``, which must be stable) until the
+        frozen gain is stable (at most ``shield_halvings`` times, then the base itself), the
+        episode goes on, and the reward is lowered by ``shield_cost`` times the mean squared
+        distance between the proposed and the applied action, so that the critic learns where
+        the boundary is without a cliff of penalties (a safety layer, Dalal et al. 2018).
+    shield_halvings : int
+        Halvings the shield tries before falling back to the base.
+    shield_cost : float
+        Weight of the shield's correction in the reward.
+    shield_min_interarea_zeta : float
+        The shield also refuses a frozen gain whose inter-area mode (the closed-loop
+        eigenvalue nearest the open-loop one) is damped less than this (0: stability only).
+    hold_steps : int
+        Control intervals one action (one gain) is held for: a step of the environment is a
+        decision of ``hold_steps * dt_s`` (1: the paper's, a new gain every 20 ms). With 25
+        (0.5 s) a change of the gain acts long enough to change ``P`` measurably, which a
+        20 ms action does not (closing note of issue 6); the reward is summed over the held
+        intervals. ``max_steps`` must be a multiple of it.
     """
 
     case: str = "new-england"
@@ -221,6 +302,21 @@ class EnvConfig:
     dmd_rank: int = 4
     dmd_unstable_re_per_s: float = 0.3
     dmd_patience: int = 25
+    action: ActionKind = "full"
+    base_gain: str = ""
+    residual_scale: float = 0.01
+    schedule_span: float = 0.5
+    schedule: ScheduleKind = "rows"
+    penalty: PenaltyKind = "fixed"
+    unstable_step_cost: float = 10.0
+    discount: float = 0.95
+    gain_change_cost: float = 0.0
+    stability_check_every: int = 1
+    safety: SafetyKind = "terminate"
+    shield_halvings: int = 4
+    shield_cost: float = 10.0
+    shield_min_interarea_zeta: float = 0.0
+    hold_steps: int = 1
 
     def __post_init__(self) -> None:
         acts = tuple(self.actuated)
@@ -234,9 +330,13 @@ class EnvConfig:
             "k_max",
             "unstable_penalty",
             "p_scale",
+            "residual_scale",
+            "schedule_span",
+            "unstable_step_cost",
         ):
             _positive(name, getattr(self, name))
-        for name in ("noise_sigma", "alpha", "beta", "stability_tol_per_s"):
+        for name in ("noise_sigma", "alpha", "beta", "stability_tol_per_s", "gain_change_cost",
+                     "shield_cost", "shield_min_interarea_zeta"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and np.isfinite(value) and value >= 0):
                 raise EnvConfigError(f"{name}: expected a finite number >= 0, got {value!r}")
@@ -248,6 +348,15 @@ class EnvConfig:
         _count("dmd_window", self.dmd_window, minimum=3)
         _count("dmd_rank", self.dmd_rank)
         _count("dmd_patience", self.dmd_patience)
+        _count("stability_check_every", self.stability_check_every)
+        _count("hold_steps", self.hold_steps)
+        _count("shield_halvings", self.shield_halvings, minimum=0)
+        if self.max_steps % self.hold_steps:
+            raise EnvConfigError(
+                f"max_steps: expected a multiple of hold_steps = {self.hold_steps}, "
+                f"got {self.max_steps}"
+            )
+        self._check_action_choices()
         if self.eigen_source not in ("dmd", "exact"):
             raise EnvConfigError(
                 f"eigen_source: expected 'dmd' or 'exact', got {self.eigen_source!r}"
@@ -256,8 +365,10 @@ class EnvConfig:
             raise EnvConfigError(
                 f"modes: expected 'interarea' or 'electromechanical', got {self.modes!r}"
             )
-        if self.reward not in ("j", "p_index"):
-            raise EnvConfigError(f"reward: expected 'j' or 'p_index', got {self.reward!r}")
+        if self.reward not in ("j", "p_index", "p_decay"):
+            raise EnvConfigError(
+                f"reward: expected 'j', 'p_index' or 'p_decay', got {self.reward!r}"
+            )
         if self.j_form not in ("intended", "as_printed"):
             raise EnvConfigError(
                 f"j_form: expected 'intended' or 'as_printed', got {self.j_form!r}"
@@ -266,6 +377,35 @@ class EnvConfig:
             raise EnvConfigError(
                 f"dmd_rank: expected at most dmd_window - 1 = {self.dmd_window - 1}, "
                 f"got {self.dmd_rank}"
+            )
+
+    def _check_action_choices(self) -> None:
+        if self.action not in ("full", "residual", "scheduled"):
+            raise EnvConfigError(
+                f"action: expected 'full', 'residual' or 'scheduled', got {self.action!r}"
+            )
+        if self.schedule not in ("rows", "rows-split"):
+            raise EnvConfigError(
+                f"schedule: expected 'rows' or 'rows-split', got {self.schedule!r}"
+            )
+        if self.safety not in ("terminate", "shield"):
+            raise EnvConfigError(f"safety: expected 'terminate' or 'shield', got {self.safety!r}")
+        if self.safety == "shield" and (self.eigen_source != "exact" or self.action == "full"):
+            raise EnvConfigError(
+                "safety: the 'shield' needs eigen_source='exact' and a base gain to fall back "
+                f"on (action 'residual' or 'scheduled'), got eigen_source={self.eigen_source!r}, "
+                f"action={self.action!r}"
+            )
+        if self.penalty not in ("fixed", "remaining"):
+            raise EnvConfigError(f"penalty: expected 'fixed' or 'remaining', got {self.penalty!r}")
+        if not (isinstance(self.discount, int | float) and 0.0 < self.discount < 1.0):
+            raise EnvConfigError(f"discount: expected a value in (0, 1), got {self.discount!r}")
+        if not isinstance(self.base_gain, str):
+            raise EnvConfigError(f"base_gain: expected a path string, got {self.base_gain!r}")
+        if self.action == "full" and self.base_gain:
+            raise EnvConfigError(
+                "base_gain: the 'full' action has no base gain; use action='residual' or "
+                f"'scheduled' with {self.base_gain!r}"
             )
 
 
@@ -353,6 +493,119 @@ class GainScaling:
         return k
 
 
+#: The packaged base gain ``K_0`` of the ``"residual"`` and ``"scheduled"`` actions: the H2
+#: PMU design on generators 4–7 (``iao design --controller lqr --feedback pmu --out
+#: drl/gains/h2-pmu-4567.npz``, tuned PSS; ``tests/test_env.py`` checks it against a fresh
+#: design).
+DEFAULT_BASE_GAIN = Path(__file__).parent / "gains" / "h2-pmu-4567.npz"
+
+
+def load_base_gain(config: EnvConfig, n_measurements: int) -> FloatArray:
+    """``K_0`` of ``config`` (shape ``(p, m)``), checked against its actuated generators.
+
+    Raises
+    ------
+    EnvConfigError
+        If the file is missing or its gain drives other generators or has another shape.
+    """
+    path = Path(config.base_gain) if config.base_gain else DEFAULT_BASE_GAIN
+    try:
+        gain = load_static_gain(path)
+    except ControllerError as err:
+        raise EnvConfigError(f"base_gain: {err}") from err
+    if gain.actuated != config.actuated:
+        raise EnvConfigError(
+            f"base_gain: {path.name} drives generators {gain.actuated}, the environment "
+            f"actuates {config.actuated}"
+        )
+    if gain.K.shape != (len(config.actuated), n_measurements):
+        raise EnvConfigError(
+            f"base_gain: expected a gain of shape ({len(config.actuated)}, {n_measurements}), "
+            f"{path.name} holds {gain.K.shape}"
+        )
+    return np.array(gain.K)
+
+
+@dataclass(frozen=True)
+class ActionMap:
+    """The map from an action in ``[-1, 1]^d`` to the gain ``K`` on ``y`` (``EnvConfig.action``).
+
+    ========== ======== ===================================================================
+    kind       ``d``    gain
+    ========== ======== ===================================================================
+    full       ``p m``  ``K = k_max A S^-1 P`` (the paper's; :meth:`GainScaling.gain`)
+    residual   ``p m``  ``K = K_0 + k_res A S^-1 P``
+    scheduled  ``p``    ``K = diag(1 + s a) K_0``: one multiplier per actuated generator
+               ``2 p``  ``"rows-split"``: ``K = [diag(1 + s a_th) K_0,th, diag(1 + s a_w)
+                        K_0,w]``, angle and speed columns of each row scaled apart
+    ========== ======== ===================================================================
+
+    ``A`` is the action read row-major as a ``(p, m)`` matrix. With ``a = 0`` the residual and
+    scheduled gains are the base ``K_0``, so an actor whose last layer starts at zero starts
+    as the base design.
+
+    Attributes
+    ----------
+    kind : {"full", "residual", "scheduled"}
+        The parameterisation.
+    scaling : GainScaling
+        Observation scaling (and, for ``full``/``residual``, the matrix map).
+    base : ndarray, shape (p, m), or None
+        ``K_0`` (None for ``full``).
+    span : float
+        ``k_res`` (residual) or ``s`` (scheduled); unused for ``full``.
+    split : bool
+        ``"scheduled"`` with ``"rows-split"`` blocks.
+    """
+
+    kind: ActionKind
+    scaling: GainScaling
+    base: FloatArray | None = None
+    span: float = 0.0
+    split: bool = False
+
+    @classmethod
+    def from_config(cls, config: EnvConfig, n_mac: int) -> ActionMap:
+        """The action map of ``config`` for ``n_mac`` machines (reads the base gain file)."""
+        scaling = GainScaling.from_config(config, n_mac)
+        if config.action == "full":
+            return cls("full", scaling)
+        base = load_base_gain(config, scaling.n_measurements)
+        base.flags.writeable = False
+        span = config.residual_scale if config.action == "residual" else config.schedule_span
+        split = config.action == "scheduled" and config.schedule == "rows-split"
+        return cls(config.action, scaling, base, float(span), split)
+
+    @property
+    def action_dim(self) -> int:
+        """``d``, the length of an action."""
+        if self.kind == "scheduled":
+            return self.scaling.n_actuated * (2 if self.split else 1)
+        return self.scaling.action_dim
+
+    def gain(self, action: ArrayLike) -> FloatArray:
+        """``K`` of shape ``(..., p, m)`` from actions of shape ``(..., d)`` (clipped)."""
+        if self.kind == "full" or self.base is None:
+            return self.scaling.gain(action)
+        if self.kind == "residual":
+            unit = self.scaling.gain(action) / self.scaling.k_max
+            return self.base + self.span * unit
+        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        if a.shape[-1] != self.action_dim:
+            raise ValueError(
+                f"action: expected last axis of length {self.action_dim} (multipliers of the "
+                f"scheduled blocks), got shape {a.shape}"
+            )
+        factor = 1.0 + self.span * a
+        if not self.split:
+            return factor[..., None] * self.base
+        p, angles = self.scaling.n_actuated, self.scaling.n_mac - 1
+        out = np.empty(a.shape[:-1] + self.base.shape)
+        out[..., :angles] = factor[..., :p, None] * self.base[:, :angles]
+        out[..., angles:] = factor[..., p:, None] * self.base[:, angles:]
+        return out
+
+
 @dataclass(frozen=True)
 class EnvSystem:
     """Everything an episode needs that does not change between episodes (built once).
@@ -366,7 +619,9 @@ class EnvSystem:
     plant : LinearPlant
         Its exact discretization on ``dt_s``.
     scaling : GainScaling
-        Observation scaling and action-to-gain map.
+        Observation scaling and the paper's action-to-gain map.
+    actions : ActionMap
+        The action-to-gain map of ``config.action``.
     b_act : ndarray, shape (n, p)
         Continuous ``B_1`` of the actuated exciters (for ``eigen_source="exact"``).
     b_act_d : ndarray, shape (n, p)
@@ -377,17 +632,21 @@ class EnvSystem:
         ``J_0``: ``J`` of the open loop (``K = 0``, exact eigenvalues).
     j_norm : float
         Divisor of ``J`` in the reward (``j_open``, or 1 when not normalized).
+    interarea_open_loop : complex
+        The open-loop inter-area eigenvalue (``Im > 0``), tracked by the shield.
     """
 
     config: EnvConfig
     lin: LinearModel
     plant: LinearPlant
     scaling: GainScaling
+    actions: ActionMap
     b_act: FloatArray
     b_act_d: FloatArray
     reference: ComplexArray
     j_open: float
     j_norm: float
+    interarea_open_loop: complex = 0j
 
     @property
     def n_mac(self) -> int:
@@ -455,12 +714,19 @@ def build_system(config: EnvConfig) -> EnvSystem:
         lin=lin,
         plant=plant,
         scaling=GainScaling.from_config(config, n_mac),
+        actions=ActionMap.from_config(config, n_mac),
         b_act=np.ascontiguousarray(lin.B_vref[:, cols]),
         b_act_d=np.ascontiguousarray(plant.b_vref_d[:, cols]),
         reference=reference,
         j_open=float(j_open),
         j_norm=float(j_open) if config.normalize_j else 1.0,
+        interarea_open_loop=_interarea_eigenvalue(lin),
     )
+
+
+def _interarea_eigenvalue(lin: LinearModel) -> complex:
+    ia = mode_table(lin).interarea()
+    return complex(ia["real"], abs(ia["imag"]))
 
 
 def noise_generator(episode_seed: int) -> np.random.Generator:
@@ -483,6 +749,8 @@ class BatchState(NamedTuple):
         Consecutive steps the DMD estimate was above the instability threshold.
     steps : ndarray of int, shape (N,)
         Steps taken in the episode.
+    action : ndarray, shape (N, d)
+        The last action taken (zeros before the first: the base gain).
     """
 
     x: FloatArray
@@ -490,6 +758,7 @@ class BatchState(NamedTuple):
     filled: IntArray
     over: IntArray
     steps: IntArray
+    action: FloatArray
 
 
 class StepOutcome(NamedTuple):
@@ -532,7 +801,8 @@ def initial_batch(system: EnvSystem, x0: ArrayLike) -> tuple[BatchState, FloatAr
     window[:, -1] = obs
     ones = np.ones(count, dtype=np.int64)
     zeros = np.zeros(count, dtype=np.int64)
-    return BatchState(x, window, ones, zeros, zeros.copy()), obs
+    last = np.zeros((count, system.actions.action_dim))
+    return BatchState(x, window, ones, zeros, zeros.copy(), last), obs
 
 
 def _diverged(system: EnvSystem, x: FloatArray, y: FloatArray) -> BoolArray:
@@ -589,10 +859,78 @@ def _j_or_open(system: EnvSystem, eigs: ComplexArray | None) -> float:
     return system.j(eigs)
 
 
+def shield_action(system: EnvSystem, action: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The ``"shield"`` of ``EnvConfig.safety``: actions whose frozen gain is stable.
+
+    Each unsafe action (``max Re eig(A - B_1 K(a) C)`` above ``stability_tol_per_s``) is
+    halved towards the base up to ``shield_halvings`` times, then replaced by the base
+    (``a = 0``).
+
+    Returns
+    -------
+    applied : ndarray, shape (N, d)
+        The actions applied.
+    max_real : ndarray, shape (N,)
+        ``max Re`` of their frozen gains.
+    """
+    cfg = system.config
+    applied = np.array(action, dtype=np.float64)
+    max_real, unsafe = _shield_check(system, applied)
+    for tries in range(cfg.shield_halvings + 1):
+        if not unsafe.any():
+            break
+        applied[unsafe] *= 0.0 if tries == cfg.shield_halvings else 0.5
+        again, bad = _shield_check(system, applied[unsafe])
+        max_real[unsafe] = again
+        idx = np.flatnonzero(unsafe)
+        unsafe[idx[~bad]] = False
+    return applied, max_real
+
+
+def _shield_check(system: EnvSystem, action: FloatArray) -> tuple[FloatArray, BoolArray]:
+    """``max Re`` of the frozen gains of ``action`` and whether the shield refuses them."""
+    live = np.ones(action.shape[0], dtype=bool)
+    max_real, unstable, eigs = _exact_spectrum(system, system.actions.gain(action), live)
+    floor = system.config.shield_min_interarea_zeta
+    if floor > 0:
+        target = system.interarea_open_loop
+        for i, lam in enumerate(eigs):
+            assert lam is not None
+            near = lam[int(np.argmin(np.abs(lam - target)))]
+            unstable[i] |= -near.real / abs(near) < floor
+    return max_real, unstable
+
+
+def unstable_penalty(config: EnvConfig, steps_before: ArrayLike) -> FloatArray:
+    """``-reward`` of a step that ends an episode unstable after ``steps_before`` steps.
+
+    ``"fixed"``: ``unstable_penalty`` (the paper's 300). ``"remaining"``: the per-step cost
+    ``c`` for this step and each of the ``T - k - 1`` steps the episode would still have had,
+    discounted, ``c (1 - gamma^(T - k)) / (1 - gamma)``, so that the penalty is worth as much
+    to the critic as ``c`` per step for the rest of the episode, however far the horizon
+    ``1 / (1 - gamma)``: it is never discounted away, whereas the paper's one-off -300 at the
+    end of a 125-step DMD window weighs ``0.95^125 ~ 0.002`` of itself at the start.
+
+    Examples
+    --------
+    >>> cfg = EnvConfig(penalty="remaining", unstable_step_cost=10.0, discount=0.5)
+    >>> unstable_penalty(cfg, [cfg.max_steps - 1, 0]).tolist()     # last step; first step
+    [10.0, 20.0]
+    """
+    k = np.asarray(steps_before, dtype=np.float64)
+    if config.penalty == "fixed":
+        return np.full(k.shape, config.unstable_penalty)
+    hold = config.hold_steps
+    left = np.maximum(np.ceil((config.max_steps - k) / hold), 1.0)
+    g = config.discount
+    return np.asarray(hold * config.unstable_step_cost * (1.0 - g**left) / (1.0 - g))
+
+
 def advance(
     system: EnvSystem, state: BatchState, action: ArrayLike, eta: ArrayLike
 ) -> tuple[BatchState, StepOutcome]:
-    """One control interval of a batch of episodes (pure: returns the new state).
+    """One decision of a batch of episodes: ``hold_steps`` control intervals under one gain
+    (pure: returns the new state).
 
     Parameters
     ----------
@@ -600,53 +938,90 @@ def advance(
         The plant and the reward settings.
     state : BatchState
         The batch before the step.
-    action : array_like, shape (N, p * m)
-        Actions in ``[-1, 1]`` (clipped), mapped to ``K`` by :class:`GainScaling`.
-    eta : array_like, shape (N, n_mac)
-        The mechanical-power noise held over the interval (pu).
+    action : array_like, shape (N, d)
+        Actions in ``[-1, 1]`` (clipped), mapped to ``K`` by :class:`ActionMap`.
+    eta : array_like, shape (N, n_mac) or (N, hold_steps, n_mac)
+        The mechanical-power noise held over each interval (pu).
 
     Returns
     -------
     state : BatchState
     outcome : StepOutcome
+        The reward is summed over the held intervals.
 
     Notes
     -----
-    ``x_{k+1} = A_d x_k + B_1d u_k + B_2d eta_k`` with ``u_k = -K_k y_k`` (eqs. (3), (7),
-    exact zero-order hold), then the reward ``-J(K_k) / j_norm`` (eq. (10a)) or the
-    instability penalty (§III-B; module docstring for how instability is decided).
+    ``x_{k+1} = A_d x_k + B_1d u_k + B_2d eta_k`` with ``u_k = -K y_k`` (eqs. (3), (7),
+    exact zero-order hold) for each held interval, then the reward ``-J(K) / j_norm``
+    (eq. (10a)) or ``-P / p_scale`` summed over them, or the instability penalty (§III-B;
+    module docstring for how instability is decided). An episode that loses synchronism in
+    an interval ends there (the later intervals of the hold add nothing).
     """
     cfg = system.config
     plant = system.plant
-    K = system.scaling.gain(action)
+    hold = cfg.hold_steps
+    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    proposed = a
+    if cfg.safety == "shield":
+        a, shield_max_real = shield_action(system, a)
+    K = system.actions.gain(a)
     e = np.asarray(eta, dtype=np.float64)
-    y = state.x @ plant.c.T
-    u = -np.einsum("npm,nm->np", K, y)
-    x = state.x @ plant.a_d.T + u @ system.b_act_d.T + e @ plant.b_pm_d.T
-    y_next = x @ plant.c.T
-    diverged = _diverged(system, x, y_next)
-    obs = system.scaling.observation(np.where(diverged[:, None], 0.0, y_next))
-    window = np.concatenate([state.window[:, 1:], obs[:, None, :]], axis=1)
-    filled = np.minimum(state.filled + 1, cfg.dmd_window)
-    if cfg.eigen_source == "exact":
-        max_real, unstable, eigs = _exact_spectrum(system, K, ~diverged)
+    if e.ndim == 2:
+        e = e[:, None, :]
+    if e.shape[1] != hold:
+        raise ValueError(
+            f"eta: expected {hold} noise samples per slot (hold_steps), got shape {np.shape(eta)}"
+        )
+    x, window = state.x, state.window
+    filled = state.filled
+    count = x.shape[0]
+    diverged = np.zeros(count, dtype=bool)
+    shaped = np.zeros(count)
+    obs = np.zeros((count, system.scaling.n_measurements))
+    for h in range(hold):
+        y = x @ plant.c.T
+        u = -np.einsum("npm,nm->np", K, y)
+        x = x @ plant.a_d.T + u @ system.b_act_d.T + e[:, h] @ plant.b_pm_d.T
+        y_next = np.where(diverged[:, None], 0.0, x @ plant.c.T)
+        diverged |= _diverged(system, x, y_next)
+        y_seen = np.where(diverged[:, None], 0.0, y_next)
+        obs = np.where(diverged[:, None], obs, system.scaling.observation(y_seen))
+        window = np.concatenate([window[:, 1:], obs[:, None, :]], axis=1)
+        filled = np.minimum(filled + 1, cfg.dmd_window)
+        if cfg.reward == "p_index":
+            shaped -= np.where(diverged, 0.0, p_index(y_seen, n_mac=system.n_mac) / cfg.p_scale)
+    if cfg.reward == "p_decay":
+        p_start = p_index(state.x @ plant.c.T, n_mac=system.n_mac)
+        p_end = p_index(x @ plant.c.T, n_mac=system.n_mac)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            decay = np.log(np.maximum(p_start, P_FLOOR) / np.maximum(p_end, P_FLOOR))
+        shaped = np.where(diverged, 0.0, decay)
+    decision = state.steps // hold
+    if cfg.safety == "shield":
+        max_real, unstable = shield_max_real, np.zeros(count, dtype=bool)
+        eigs: list[ComplexArray | None] = [None] * count
+        over = state.over
+    elif cfg.eigen_source == "exact":
+        checked = ~diverged & (decision % cfg.stability_check_every == 0)
+        max_real, unstable, eigs = _exact_spectrum(system, K, checked)
         over = state.over
     else:
         full = (filled >= cfg.dmd_window) & ~diverged
         max_real, over, unstable, eigs = _dmd_spectrum(system, window, full, state.over)
     terminated = unstable | diverged
     j = np.array(
-        [np.nan if terminated[i] else _j_or_open(system, eigs[i]) for i in range(len(obs))]
+        [np.nan if terminated[i] else _j_or_open(system, eigs[i]) for i in range(count)]
     )
-    if cfg.reward == "p_index":
-        p_next = p_index(np.where(diverged[:, None], 0.0, y_next), n_mac=system.n_mac)
-        shaped = -p_next / cfg.p_scale
-    else:
-        shaped = -j / system.j_norm
-    reward = np.where(terminated, -cfg.unstable_penalty, shaped)
-    steps = state.steps + 1
+    if cfg.reward == "j":
+        shaped = -hold * j / system.j_norm
+    if cfg.gain_change_cost > 0:
+        shaped = shaped - cfg.gain_change_cost * np.mean((a - state.action) ** 2, axis=-1)
+    if cfg.safety == "shield":
+        shaped = shaped - cfg.shield_cost * np.mean((proposed - a) ** 2, axis=-1)
+    reward = np.where(terminated, -unstable_penalty(cfg, state.steps), shaped)
+    steps = state.steps + hold
     truncated = (steps >= cfg.max_steps) & ~terminated
-    new_state = BatchState(x, window, filled, over, steps)
+    new_state = BatchState(x, window, filled, over, steps, a)
     return new_state, StepOutcome(obs, reward, terminated, truncated, j, max_real)
 
 
@@ -693,7 +1068,7 @@ class NewEnglandEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         m = self.system.scaling.n_measurements
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(m,), dtype=np.float32)
         self.action_space = gym.spaces.Box(
-            -1.0, 1.0, shape=(self.system.scaling.action_dim,), dtype=np.float32
+            -1.0, 1.0, shape=(self.system.actions.action_dim,), dtype=np.float32
         )
         self._episode: _Episode | None = None
 
@@ -714,7 +1089,8 @@ class NewEnglandEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         ep = self._episode
         if ep is None or ep.done:
             raise RuntimeError("step: call reset() first (the episode has ended or not begun)")
-        eta = ep.noise.normal(0.0, self.config.noise_sigma, size=(1, self.system.n_mac))
+        shape = (1, self.config.hold_steps, self.system.n_mac)
+        eta = ep.noise.normal(0.0, self.config.noise_sigma, size=shape)
         ep.state, out = advance(self.system, ep.state, np.asarray(action)[None], eta)
         ep.done = bool(out.terminated[0] or out.truncated[0])
         info: dict[str, Any] = {"episode_seed": ep.seed}

@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -22,33 +23,45 @@ import torch
 from numpy.typing import ArrayLike, NDArray
 
 from drl.ddpg import Actor
-from drl.env import GainScaling
+from drl.env import ActionMap, EnvSystem, build_system, shield_action
 from drl.train import TrainConfig, load_checkpoint
-from toolbox.controllers import PolicyGain
+from toolbox.controllers import ControlAction, ControllerError, PolicyGain
 
-__all__ = ["SHIPPED_AGENT", "ActorGain", "load_policy", "shipped_agent_path"]
+__all__ = [
+    "SHIPPED_AGENT",
+    "SHIPPED_SCHEDULER",
+    "ActorGain",
+    "HeldPolicyGain",
+    "load_policy",
+    "shipped_agent_path",
+]
 
 FloatArray = NDArray[np.float64]
 
 #: The trained ``paper``-preset agent shipped with the package (made by ``iao train``; its
 #: ``config.json``, ``learning_curve.csv`` and ``checkpoint.pt`` sit in this folder).
 SHIPPED_AGENT = Path(__file__).parent / "agents" / "paper-seed0"
+#: The trained ``scheduler``-preset agent (``iao train --preset scheduler --seed 0``): the gain
+#: scheduler of the comparison's "DDPG scheduler" rows.
+SHIPPED_SCHEDULER = Path(__file__).parent / "agents" / "scheduler-seed0"
 
 
-def shipped_agent_path() -> Path:
-    """The folder of the shipped agent (:data:`SHIPPED_AGENT`).
+def shipped_agent_path(folder: Path | None = None) -> Path:
+    """The folder of a shipped agent (default :data:`SHIPPED_AGENT`, or
+    :data:`SHIPPED_SCHEDULER`).
 
     Raises
     ------
     FileNotFoundError
         If the package was installed without it.
     """
-    if not (SHIPPED_AGENT / "checkpoint.pt").is_file():
+    folder = SHIPPED_AGENT if folder is None else folder
+    if not (folder / "checkpoint.pt").is_file():
         raise FileNotFoundError(
-            f"agent: the shipped checkpoint {os.fspath(SHIPPED_AGENT / 'checkpoint.pt')!r} is "
+            f"agent: the shipped checkpoint {os.fspath(folder / 'checkpoint.pt')!r} is "
             "missing (reinstall the package, or pass a training folder of 'iao train')"
         )
-    return SHIPPED_AGENT
+    return folder
 
 
 @dataclass(frozen=True)
@@ -59,22 +72,78 @@ class ActorGain:
     ----------
     actor : Actor
         The trained actor ``mu`` (evaluated without gradients, in float32).
-    scaling : GainScaling
+    actions : ActionMap
         Observation scaling and action-to-gain map of the training environment.
     """
 
     actor: Actor
-    scaling: GainScaling
+    actions: ActionMap
+    shield: EnvSystem | None = None
 
     def __call__(self, y: ArrayLike) -> FloatArray:
         """``K`` of shape ``(..., p, m)`` for measurements ``y`` of shape ``(..., m)``."""
-        obs = self.scaling.observation(y)
+        obs = self.actions.scaling.observation(y)
         with torch.no_grad():
             action = self.actor(torch.as_tensor(obs, dtype=torch.float32)).double().numpy()
-        return self.scaling.gain(action)
+        if self.shield is not None:
+            flat = action.reshape(-1, action.shape[-1])
+            action = shield_action(self.shield, flat)[0].reshape(action.shape)
+        return self.actions.gain(action)
 
 
-def load_policy(path: str | os.PathLike[str], *, name: str = "DDPG") -> PolicyGain:
+@dataclass
+class HeldPolicyGain:
+    """``u_wac = -K_j y`` with ``K_j = policy(y(t_j))`` chosen every ``hold_steps`` control
+    instants and held in between, as the agent acted in training (``EnvConfig.hold_steps``).
+
+    A controller with a state (the gain held and the instants since it was chosen): the
+    simulators call :meth:`reset` before each run (the protocol of
+    :class:`toolbox.dynamic.DynamicController`).
+
+    Attributes
+    ----------
+    policy : callable
+        Maps ``y`` of shape ``(..., m)`` to ``K`` of shape ``(..., p, m)``.
+    actuated : tuple of int
+        Actuated machine numbers.
+    n_measurements : int
+        ``m``, checked against ``y``.
+    hold_steps : int
+        Control instants a gain is held for.
+    name : str
+        Label used in tables.
+    """
+
+    policy: Callable[[FloatArray], FloatArray]
+    actuated: tuple[int, ...]
+    n_measurements: int
+    hold_steps: int
+    name: str = "held policy gain"
+    _gain: FloatArray | None = field(default=None, init=False, repr=False)
+    _calls: int = field(default=0, init=False, repr=False)
+
+    def reset(self, batch_shape: tuple[int, ...], *, dt_s: float) -> None:
+        """Forget the held gain: the next call chooses one."""
+        self._gain, self._calls = None, 0
+
+    def __call__(self, t_s: float, y: FloatArray) -> ControlAction:
+        """``-K_j y``, choosing ``K_j`` anew on every ``hold_steps``-th call."""
+        yy = np.asarray(y, dtype=np.float64)
+        if yy.shape[-1] != self.n_measurements:
+            raise ControllerError(
+                f"y: expected {self.n_measurements} measurements, got shape {yy.shape}"
+            )
+        fresh = self._gain is None or self._gain.shape[:-2] != yy.shape[:-1]
+        if fresh or self._calls % self.hold_steps == 0:
+            self._gain, self._calls = np.asarray(self.policy(yy), dtype=np.float64), 0
+        self._calls += 1
+        k = self._gain
+        assert k is not None
+        u = -np.einsum("...pm,...m->...p", k, yy)
+        return ControlAction(u_pu=u, wac_on=np.ones(yy.shape[:-1], dtype=bool), gain=k)
+
+
+def load_policy(path: str | os.PathLike[str], *, name: str = "DDPG") -> PolicyGain | HeldPolicyGain:
     """The trained actor of a run folder or checkpoint file as a :class:`PolicyGain`.
 
     Parameters
@@ -114,10 +183,10 @@ def load_policy(path: str | os.PathLike[str], *, name: str = "DDPG") -> PolicyGa
     actor = Actor(obs_dim, act_dim, config.hidden)
     actor.load_state_dict(weights)
     actor.eval()
-    scaling = GainScaling.from_config(config.env, n_mac=(obs_dim + 1) // 2)
-    return PolicyGain(
-        policy=ActorGain(actor, scaling),
-        actuated=config.env.actuated,
-        n_measurements=obs_dim,
-        name=name,
-    )
+    actions = ActionMap.from_config(config.env, n_mac=(obs_dim + 1) // 2)
+    shield = build_system(config.env) if config.env.safety == "shield" else None
+    gain = ActorGain(actor, actions, shield)
+    if config.env.hold_steps > 1:
+        return HeldPolicyGain(gain, config.env.actuated, obs_dim, config.env.hold_steps, name)
+    return PolicyGain(policy=gain, actuated=config.env.actuated, n_measurements=obs_dim,
+                      name=name)  # fmt: skip

@@ -70,6 +70,7 @@ __all__ = [
     "CURVE_COLUMNS",
     "CURVE_NAME",
     "PRESETS",
+    "SCHEDULER_ZETA_FLOOR",
     "RoundReport",
     "TrainConfig",
     "TrainConfigError",
@@ -224,6 +225,11 @@ class TrainConfig:
             raise TrainConfigError(
                 f"exploration: expected 'step' or 'episode', got {self.exploration!r}"
             )
+        if self.env.penalty == "remaining" and self.env.discount != self.gamma:
+            raise TrainConfigError(
+                f"env.discount: the 'remaining' penalty must be discounted with the trainer's "
+                f"gamma = {self.gamma}, got {self.env.discount}"
+            )
         if not isinstance(self.seed, int) or self.seed < 0:
             raise TrainConfigError(f"seed: expected an integer >= 0, got {self.seed!r}")
 
@@ -245,9 +251,17 @@ class TrainConfig:
         return cls(env=EnvConfig(**env_data), **rest)
 
 
+#: Inter-area damping the ``scheduler`` preset's shield keeps every frozen gain at or above: the
+#: H2 PMU base design's own (0.1344, ``tests/test_train.py``), rounded down.
+SCHEDULER_ZETA_FLOOR = 0.134
+
 #: The presets of ``iao train --preset``: ``quick`` (seconds, for tests and smoke runs),
-#: ``paper`` (§V: 5000 episodes of 500 steps; the shipped agent) and ``p-index`` (the paper's
-#: settings with the time-domain reward ``-P(t)`` of :class:`drl.env.EnvConfig`, not the paper's).
+#: ``paper`` (§V: 5000 episodes of 500 steps; the shipped paper agent), ``p-index`` (the paper's
+#: settings with the time-domain reward ``-P(t)`` of :class:`drl.env.EnvConfig`, not the paper's)
+#: and ``scheduler`` (the gain scheduler a user would deploy, not the paper's: one multiplier for
+#: the angle and one for the speed columns of each row of the H2 PMU design, chosen every 0.5 s,
+#: behind a shield that applies only frozen gains that are stable and damp the inter-area mode
+#: at least as much as the H2 design; the time-domain reward; see docs/scheduler.md).
 PRESETS: dict[str, TrainConfig] = {
     "quick": TrainConfig(
         env=EnvConfig(max_steps=100, dmd_window=50),
@@ -259,6 +273,33 @@ PRESETS: dict[str, TrainConfig] = {
     ),
     "paper": TrainConfig(),
     "p-index": TrainConfig(env=EnvConfig(reward="p_index")),
+    "scheduler": TrainConfig(
+        env=EnvConfig(
+            action="scheduled",
+            schedule="rows-split",
+            schedule_span=1.0,
+            eigen_source="exact",
+            reward="p_index",
+            penalty="remaining",
+            discount=0.9,
+            noise_sigma=0.0,
+            hold_steps=25,
+            safety="shield",
+            shield_cost=10.0,
+            shield_min_interarea_zeta=SCHEDULER_ZETA_FLOOR,
+        ),
+        episodes=2000,
+        batch_size=128,
+        buffer_size=100_000,
+        gamma=0.9,
+        critic_lr=1e-3,
+        hidden=256,
+        exploration_sigma=0.2,
+        exploration="step",
+        action_l2=0.1,
+        learning_starts=2000,
+        updates_per_step=16,
+    ),
 }
 
 
@@ -552,7 +593,8 @@ def train(
         envs = NewEnglandVecEnv(config.env, num_envs=config.num_envs)
         obs_dim, act_dim = envs.observation_dim, envs.action_dim
         nets = make_networks(obs_dim, act_dim, hidden=config.hidden, actor_lr=config.actor_lr,
-                             critic_lr=config.critic_lr)  # fmt: skip
+                             critic_lr=config.critic_lr,
+                             zero_output=config.env.action != "full")  # fmt: skip
         buffer = PrioritizedReplay(config.buffer_size, obs_dim=obs_dim, act_dim=act_dim,
                                    alpha=config.per_alpha, eps=config.per_eps)  # fmt: skip
         run = _Learner(nets, buffer, RetrySet(config.retry_capacity), rng, rows=[])

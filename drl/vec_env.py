@@ -105,7 +105,7 @@ class NewEnglandVecEnv:
     @property
     def action_dim(self) -> int:
         """``p * m`` = 76 for four actuated generators."""
-        return self.system.scaling.action_dim
+        return self.system.actions.action_dim
 
     @property
     def running(self) -> BoolArray:
@@ -125,7 +125,7 @@ class NewEnglandVecEnv:
 
     def step(self, actions: ArrayLike) -> VecStep:
         """Advance every running slot by one control interval with its action (rows of
-        ``actions``, shape ``(N, p * m)``; rows of ended slots are ignored)."""
+        ``actions``, shape ``(N, d)``; rows of ended slots are ignored)."""
         if self._state is None:
             raise RuntimeError("step: call reset() first")
         a = np.asarray(actions, dtype=np.float64)
@@ -144,9 +144,10 @@ class NewEnglandVecEnv:
         if idx.size:
             sigma = self.config.noise_sigma
             n_mac = self.system.n_mac
-            eta = np.stack([self._noise[i].normal(0.0, sigma, size=n_mac) for i in idx])
+            shape = (self.config.hold_steps, n_mac)
+            eta = np.stack([self._noise[i].normal(0.0, sigma, size=shape) for i in idx])
             st = self._state
-            sub = BatchState(st.x[idx], st.window[idx], st.filled[idx], st.over[idx], st.steps[idx])
+            sub = BatchState._make(field[idx] for field in st)
             new, out = advance(self.system, sub, a[idx], eta)
             for full, part in zip(self._state, new, strict=True):
                 full[idx] = part

@@ -41,7 +41,7 @@ from studies.common import StudyContext, StudyError, StudyResult, Verdict, paral
 from studies.figures import GEN10_COLOUR, GEN_COLOUR, save_figure
 from studies.suite import PAPER_SCS_THRESHOLD, plant
 from toolbox.closedloop import EvaluationConfig, evaluate_linear, ringdown_states
-from toolbox.controllers import PolicyGain, SwitchingControl
+from toolbox.controllers import Controller, SwitchingControl
 from toolbox.linear import LinearPlant
 from toolbox.linearize import LinearModel
 from toolbox.metrics import p_index
@@ -126,7 +126,7 @@ class ScsTask:
         The initial deviation of the linear model.
     thresholds : tuple of float
         The ``r > 0`` of the grid (``r → 0`` is run as the agent alone).
-    policy : PolicyGain
+    policy : Controller
         The agent, loaded once by :func:`run` so that every task of a sweep uses the same one
         (even while a training run rewrites its checkpoint).
     case_name : str
@@ -138,7 +138,7 @@ class ScsTask:
     state_index: int
     x_init: tuple[float, ...]
     thresholds: tuple[float, ...]
-    policy: PolicyGain
+    policy: Controller
     case_name: str
     dt_s: float
     t_end_s: float
@@ -208,7 +208,7 @@ def sweep_state(task: ScsTask) -> ScsStateResult:
     cfg = EvaluationConfig(dt_s=task.dt_s, t_end_s=task.t_end_s)
     x0 = np.asarray(task.x_init, dtype=np.float64)
 
-    def one(controller: PolicyGain | SwitchingControl | None) -> tuple[float, float, bool]:
+    def one(controller: Controller | None) -> tuple[float, float, bool]:
         m = evaluate_linear(lin, x0, controller, config=cfg, plant=lplant).metrics
         return m.cumulative_p, m.wac_on_fraction, m.diverged
 

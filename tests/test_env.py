@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Iterator
+from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
@@ -285,3 +286,205 @@ def test_p_index_reward_is_minus_p_of_the_next_measurement() -> None:
     env.reset(seed=0)
     _, reward, terminated, _, _ = env.step(np.ones(76, dtype=np.float32))
     assert terminated and reward == -bad.unstable_penalty
+
+
+# --- action parameterisations, safety, held decisions (issue 11) ---
+
+from drl.env import (  # noqa: E402
+    DEFAULT_BASE_GAIN,
+    ActionMap,
+    advance,
+    initial_batch,
+    shield_action,
+    unstable_penalty,
+)
+from toolbox.controllers import load_static_gain  # noqa: E402
+
+SCHEDULED = EnvConfig(action="scheduled", eigen_source="exact", reward="p_index", noise_sigma=0.0)
+
+
+def test_packaged_base_gain_is_the_h2_pmu_design() -> None:
+    from baselines.lqr import DesignConfig, design_plant, h2_problem
+    from baselines.sparse_lqr import sparse_lqr
+
+    lin = build_system(EXACT).lin
+    problem = h2_problem(design_plant(lin, config=DesignConfig()), actuated=(4, 5, 6, 7),
+                         feedback="pmu")  # fmt: skip
+    fresh = np.asarray(sparse_lqr(problem, 0.0).K)
+    shipped = load_static_gain(DEFAULT_BASE_GAIN)
+    assert shipped.actuated == (4, 5, 6, 7)
+    np.testing.assert_allclose(shipped.K, fresh, rtol=1e-6, atol=1e-6 * np.abs(fresh).max())
+
+
+@pytest.mark.parametrize(
+    ("config", "dim"),
+    [
+        (EnvConfig(action="residual"), 76),
+        (EnvConfig(action="scheduled"), 4),
+        (EnvConfig(action="scheduled", schedule="rows-split"), 8),
+    ],
+)
+def test_zero_action_is_the_base_gain(config: EnvConfig, dim: int) -> None:
+    actions = ActionMap.from_config(config, n_mac=10)
+    assert actions.action_dim == dim
+    base = load_static_gain(DEFAULT_BASE_GAIN).K
+    expected = np.broadcast_to(base, (3, 4, 19))
+    np.testing.assert_array_equal(actions.gain(np.zeros((3, dim))), expected)
+
+
+def test_scheduled_gains_scale_rows_and_blocks() -> None:
+    base = load_static_gain(DEFAULT_BASE_GAIN).K
+    rows = ActionMap.from_config(EnvConfig(action="scheduled", schedule_span=0.5), n_mac=10)
+    K = rows.gain(np.array([1.0, -1.0, 0.0, 0.5]))
+    np.testing.assert_allclose(K, np.array([1.5, 0.5, 1.0, 1.25])[:, None] * base)
+    split = ActionMap.from_config(
+        EnvConfig(action="scheduled", schedule="rows-split", schedule_span=1.0), n_mac=10
+    )
+    a = np.array([0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0])  # row 1: no speed feedback
+    K = split.gain(a)
+    np.testing.assert_array_equal(K[0, 9:], 0.0)
+    np.testing.assert_array_equal(K[0, :9], base[0, :9])
+    np.testing.assert_array_equal(K[1:], base[1:])
+    with pytest.raises(ValueError, match="expected last axis of length 8"):
+        split.gain(np.zeros(4))
+
+
+def test_residual_gain_adds_the_paper_map_scaled_by_k_res() -> None:
+    cfg = EnvConfig(action="residual", residual_scale=0.02)
+    actions = ActionMap.from_config(cfg, n_mac=10)
+    a = np.random.default_rng(1).uniform(-1, 1, 76)
+    full = GainScaling.from_config(EnvConfig(k_max=0.02), n_mac=10).gain(a)
+    np.testing.assert_allclose(actions.gain(a) - actions.base, full, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"action": "matrix"}, "action: expected 'full', 'residual' or 'scheduled'"),
+        ({"action": "scheduled", "schedule": "cols"}, "schedule: expected 'rows' or"),
+        ({"base_gain": "k.npz"}, "base_gain: the 'full' action has no base gain"),
+        ({"penalty": "soft"}, "penalty: expected 'fixed' or 'remaining'"),
+        ({"discount": 1.0}, r"discount: expected a value in \(0, 1\)"),
+        ({"hold_steps": 3}, "max_steps: expected a multiple of hold_steps = 3"),
+        ({"hold_steps": 0}, "hold_steps: expected an integer >= 1"),
+        ({"safety": "clip"}, "safety: expected 'terminate' or 'shield'"),
+        ({"safety": "shield", "action": "scheduled"}, "safety: the 'shield' needs"),
+        ({"safety": "shield", "eigen_source": "exact"}, "safety: the 'shield' needs"),
+        ({"residual_scale": 0.0}, "residual_scale: expected a finite number > 0"),
+        ({"gain_change_cost": -1.0}, "gain_change_cost: expected a finite number >= 0"),
+    ],
+)
+def test_action_config_errors(kwargs: dict[str, object], match: str) -> None:
+    with pytest.raises(EnvConfigError, match=match):
+        EnvConfig(**kwargs)  # type: ignore[arg-type]
+
+
+def test_base_gain_file_errors(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(EnvConfigError, match="base_gain: controller: no gain file"):
+        ActionMap.from_config(
+            EnvConfig(action="residual", base_gain=str(tmp_path / "none.npz")), n_mac=10
+        )
+    from toolbox.controllers import StaticGain, save_static_gain
+
+    other = save_static_gain(StaticGain(np.zeros((2, 19)), actuated=(1, 2)), tmp_path / "k.npz")
+    with pytest.raises(EnvConfigError, match=r"drives generators \(1, 2\)"):
+        ActionMap.from_config(EnvConfig(action="residual", base_gain=str(other)), n_mac=10)
+
+
+def test_remaining_penalty_is_the_discounted_tail() -> None:
+    cfg = EnvConfig(penalty="remaining", unstable_step_cost=2.0, discount=0.9, max_steps=10)
+    got = unstable_penalty(cfg, np.array([0, 9]))
+    np.testing.assert_allclose(got, [2.0 * sum(0.9**j for j in range(10)), 2.0])
+    held = EnvConfig(penalty="remaining", unstable_step_cost=2.0, discount=0.9, max_steps=10,
+                     hold_steps=5)  # fmt: skip
+    np.testing.assert_allclose(unstable_penalty(held, np.array([0, 5])), [10.0 * 1.9, 10.0])
+    assert unstable_penalty(EnvConfig(), np.array([3]))[0] == 300.0
+
+
+def _discounted_return(config: EnvConfig, action: np.ndarray, gamma: float, seed: int) -> float:
+    system = build_system(config)
+    state, _ = initial_batch(system, system.initial_state(seed)[None])
+    total, k = 0.0, 0
+    while True:
+        state, out = advance(system, state, action[None],
+                             np.zeros((1, config.hold_steps, system.n_mac)))  # fmt: skip
+        total += gamma**k * float(out.reward[0])
+        k += 1
+        if out.terminated[0] or out.truncated[0]:
+            return total
+
+
+def test_unstable_gain_returns_less_than_pss_only_for_every_preset_gamma() -> None:
+    from drl.train import PRESETS
+
+    checked = 0
+    for name, preset_cfg in PRESETS.items():
+        env = preset_cfg.env
+        if env.penalty != "remaining":
+            continue  # the paper's fixed -300 (kept as printed; closing note of issue 6)
+        env = replace(env, eigen_source="exact", safety="terminate", noise_sigma=0.0)
+        system = build_system(env)
+        d = system.actions.action_dim
+        unstable = np.ones(d)  # every block doubled (schedule) / pushed to the box edge
+        assert np.linalg.eigvals(
+            system.lin.A - system.b_act @ system.actions.gain(unstable) @ system.lin.C
+        ).real.max() > 1e-3, name
+        # PSS only is K = 0: a scheduled action of -1 on every block with span 1
+        zero_gain = replace(env, action="full", base_gain="")
+        for seed in (0, 1):
+            bad = _discounted_return(env, unstable, preset_cfg.gamma, seed)
+            pss = _discounted_return(zero_gain, np.zeros(76), preset_cfg.gamma, seed)
+            assert bad < pss, (name, seed, bad, pss)
+        checked += 1
+    assert checked >= 1
+
+
+def test_shield_applies_only_stable_gains_and_charges_the_correction() -> None:
+    cfg = EnvConfig(action="scheduled", schedule="rows-split", schedule_span=1.0,
+                    eigen_source="exact", reward="p_index", safety="shield",
+                    noise_sigma=0.0)  # fmt: skip
+    system = build_system(cfg)
+    proposed = np.array([[1.0] * 8, [0.0] * 8])
+    applied, max_real = shield_action(system, proposed)
+    assert np.all(max_real < 1e-6)
+    assert 0.0 <= applied[0, 0] < 1.0 and np.all(applied[1] == 0.0)
+    lam = np.linalg.eigvals(system.lin.A - system.b_act @ system.actions.gain(applied[0])
+                            @ system.lin.C)  # fmt: skip
+    assert lam.real.max() < 1e-6
+    state, _ = initial_batch(system, np.repeat(system.initial_state(0)[None], 2, axis=0))
+    _, out = advance(system, state, proposed, np.zeros((2, 1, 10)))
+    assert not out.terminated.any()
+    shielded = np.mean((proposed[0] - applied[0]) ** 2) * cfg.shield_cost
+    _, plain = advance(system, state, applied, np.zeros((2, 1, 10)))
+    assert out.reward[0] == pytest.approx(plain.reward[0] - shielded, rel=1e-9)
+
+
+def test_held_decision_equals_repeated_single_steps() -> None:
+    one = replace(SCHEDULED, max_steps=10)
+    held = replace(SCHEDULED, max_steps=10, hold_steps=5)
+    a = np.array([[0.2, -0.1, 0.3, 0.0]])
+    s1, _ = initial_batch(build_system(one), build_system(one).initial_state(4)[None])
+    total = 0.0
+    for _ in range(5):
+        s1, o1 = advance(build_system(one), s1, a, np.zeros((1, 10)))
+        total += float(o1.reward[0])
+    sys5 = build_system(held)
+    start5 = initial_batch(sys5, sys5.initial_state(4)[None])[0]
+    s5, o5 = advance(sys5, start5, a, np.zeros((1, 5, 10)))
+    assert o5.reward[0] == pytest.approx(total, rel=1e-12)
+    np.testing.assert_allclose(s5.x, s1.x, rtol=1e-12, atol=1e-15)
+    assert s5.steps[0] == 5 and not o5.truncated[0]
+    with pytest.raises(ValueError, match="eta: expected 5 noise samples"):
+        advance(build_system(held), s5, a, np.zeros((1, 2, 10)))
+
+
+def test_gain_change_cost_charges_moves_of_the_action() -> None:
+    base = replace(SCHEDULED, max_steps=10)
+    costly = replace(base, gain_change_cost=3.0)
+    x0 = build_system(base).initial_state(2)[None]
+    a = np.array([[0.5, 0.0, 0.0, 0.0]])
+    _, free = advance(build_system(base), initial_batch(build_system(base), x0)[0], a,
+                      np.zeros((1, 10)))  # fmt: skip
+    _, paid = advance(build_system(costly), initial_batch(build_system(costly), x0)[0], a,
+                      np.zeros((1, 10)))  # fmt: skip
+    assert paid.reward[0] == pytest.approx(free.reward[0] - 3.0 * 0.25 / 4, rel=1e-12)

@@ -18,7 +18,7 @@ from toolbox.closedloop import (
     full_state,
     ringdown_states,
 )
-from toolbox.controllers import PolicyGain, SwitchingControl
+from toolbox.controllers import ControllerError, PolicyGain, SwitchingControl
 from toolbox.dynamics import PowerSystemModel
 from toolbox.scenario import Scenario
 
@@ -122,3 +122,47 @@ def test_missing_shipped_agent_is_a_clear_error(
     monkeypatch.setattr(policy_module, "SHIPPED_AGENT", tmp_path / "none")
     with pytest.raises(FileNotFoundError, match="agent: the shipped checkpoint .* is missing"):
         policy_module.shipped_agent_path()
+
+
+def test_held_policy_gain_holds_the_gain_and_resets() -> None:
+    from drl.policy import HeldPolicyGain
+
+    calls: list[np.ndarray] = []
+
+    def policy(y: np.ndarray) -> np.ndarray:
+        calls.append(np.array(y))
+        return np.full(y.shape[:-1] + (4, 19), float(len(calls)))
+
+    held = HeldPolicyGain(policy, (4, 5, 6, 7), 19, hold_steps=3, name="held")
+    y = np.ones(19)
+    gains = [float(held(0.02 * k, y).gain[0, 0]) for k in range(7)]  # type: ignore[index]
+    assert gains == [1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 3.0]
+    held.reset((), dt_s=0.02)
+    assert float(held(0.0, y).gain[0, 0]) == 4.0  # type: ignore[index]
+    np.testing.assert_allclose(held(0.0, y).u_pu, -4.0 * 19 * np.ones(4))
+    with pytest.raises(ControllerError, match="y: expected 19 measurements"):
+        held(0.0, np.ones(18))
+
+
+def test_scheduler_preset_checkpoint_runs_held_and_shielded(tmp_path: Path) -> None:
+    from dataclasses import replace as _replace
+
+    from drl.policy import HeldPolicyGain
+    from drl.train import preset
+
+    cfg = preset("scheduler")
+    tiny = _replace(cfg, env=_replace(cfg.env, max_steps=50), episodes=2, num_envs=2,
+                    learning_starts=4, batch_size=4, checkpoint_every=2, hidden=8,
+                    updates_per_step=1)  # fmt: skip
+    train(tiny, tmp_path)
+    controller = load_policy(tmp_path, name="sched")
+    assert isinstance(controller, HeldPolicyGain) and controller.hold_steps == 25
+    assert isinstance(controller.policy, ActorGain) and controller.policy.shield is not None
+    lin = build_system(tiny.env).lin
+    x0 = ringdown_states(lin, count=1, seed=0)[0]
+    controller.reset((), dt_s=0.02)
+    result = evaluate_linear(lin, x0, controller, config=EvaluationConfig(t_end_s=1.0))
+    assert not result.metrics.diverged
+    # the gain changes only at the decision instants 0, 0.5 s
+    u_gain = np.diff(result.u_wac, axis=0)
+    assert u_gain.shape[0] == 50

@@ -214,3 +214,23 @@ def test_episode_exploration_runs_and_is_deterministic(tmp_path: Path) -> None:
     pd.testing.assert_frame_equal(a.curve, b.curve)
     step = train(replace(cfg, exploration="step"), tmp_path / "c")
     assert not a.curve["reward"].equals(step.curve["reward"])
+
+
+def test_scheduler_preset_is_the_documented_design() -> None:
+    from drl.env import build_system
+    from drl.train import SCHEDULER_ZETA_FLOOR
+    from toolbox.closedloop import static_gain_spectrum
+    from toolbox.controllers import StaticGain
+
+    cfg = preset("scheduler")
+    env = cfg.env
+    assert (env.action, env.schedule, env.safety, env.reward) == (
+        "scheduled", "rows-split", "shield", "p_index")  # fmt: skip
+    assert env.discount == cfg.gamma and env.hold_steps * 20 == env.max_steps
+    system = build_system(env)
+    base = StaticGain(system.actions.base, actuated=env.actuated)
+    _, _, zeta = static_gain_spectrum(system.lin, base)
+    # the floor lies below the base design's own inter-area damping: the base passes the shield
+    assert SCHEDULER_ZETA_FLOOR <= zeta < SCHEDULER_ZETA_FLOOR + 0.001
+    with pytest.raises(TrainConfigError, match="env.discount: the 'remaining' penalty"):
+        replace(cfg, gamma=0.95)
