@@ -15,10 +15,10 @@ and ``operating_point.json`` records the parent and the point.
 from __future__ import annotations
 
 import argparse
-from typing import Any
 import json
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from toolbox.atomic import atomic_write_text
 from toolbox.case import (
@@ -32,7 +32,7 @@ from toolbox.case import (
 from toolbox.operating_point import OperatingPoint, format_line, solve_operating_point
 from toolbox.pss import TUNED_PSS_FILE
 
-__all__ = ["POINT_FILE", "add_case_parsers"]
+__all__ = ["POINT_FILE", "add_derive_parser"]
 
 _Handler = Callable[[argparse.Namespace], int]
 

@@ -13,6 +13,7 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from baselines.lqr import DesignConfig, H2Problem, design_plant, h2_problem, lqr_design
@@ -240,11 +241,58 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     model, lin = _plant(args)
+    if args.ringdowns is not None:
+        return _evaluate_ringdowns(args, model, lin)
     rows: dict[str, ClosedLoopMetrics] = {}
     for spec in args.controllers.split(","):
         result = _run_one(args, model, lin, _controller_option(spec.strip(), args.scs))
         rows[f"{result.controller} [{spec.strip()}]"] = result.metrics
     _write_table(ClosedLoopMetrics.frame(rows), args.format)
+    return 0
+
+
+def _evaluate_ringdowns(
+    args: argparse.Namespace, model: PowerSystemModel, lin: LinearModel
+) -> int:
+    """``--ringdowns N``: every controller from the same ``N`` ringdown states (seeded by
+    ``--ic-seed``), in this process; the mean and standard deviation of every metric."""
+    if args.ringdowns < 1:
+        raise ValueError(f"--ringdowns: expected a count >= 1, got {args.ringdowns}")
+    if args.scenario != RINGDOWN:
+        raise ValueError(
+            f"--ringdowns: runs the {RINGDOWN} scenario, got --scenario {args.scenario}"
+        )
+    noise = MechanicalNoise(0.01, seed=args.noise_seed) if args.noise_seed is not None else None
+    cfg = EvaluationConfig(t_end_s=args.t_end, delay_s=args.delay_ms / 1000.0, noise=noise)
+    states = ringdown_states(lin, count=args.ringdowns, seed=args.ic_seed)
+    frames = []
+    for spec in args.controllers.split(","):
+        controller = _controller_option(spec.strip(), args.scs)
+        runs: dict[str, ClosedLoopMetrics] = {}
+        for i, x_rel in enumerate(states):
+            if args.plant == "linear":
+                result = evaluate_linear(lin, x_rel, controller, config=cfg)
+            else:
+                steady = Scenario(RINGDOWN, (), args.t_end)
+                result = evaluate_nonlinear(model, steady, controller, config=cfg,
+                                            x_init=full_state(model, lin, x_rel))  # fmt: skip
+            runs[str(i)] = result.metrics
+        per_run = ClosedLoopMetrics.frame(runs).drop(columns="controller")
+        numeric = per_run.select_dtypes("number").drop(columns="diverged", errors="ignore")
+        row: dict[str, object] = {
+            "controller": f"{result.controller} [{spec.strip()}]",
+            "runs": len(states),
+            "diverged": int(per_run["diverged"].astype(bool).sum()),
+        }
+        for col in numeric.columns:
+            values = numeric[col].to_numpy(dtype=np.float64)
+            finite = bool(np.all(np.isfinite(values)))
+            row[f"{col}_mean"] = float(values.mean()) if finite else float(np.mean(values))
+            # a spread of runs some of which never settle (inf) is not defined: NaN
+            row[f"{col}_std"] = (float(values.std(ddof=1)) if finite else float("nan")) if len(
+                values) > 1 else 0.0  # fmt: skip
+        frames.append(row)
+    _write_table(pd.DataFrame(frames), args.format)
     return 0
 
 
@@ -419,6 +467,11 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, _Handler]]:
     _add_pss(p, default="tuned")
     _add_run_options(p)
     p.add_argument("--controllers", default="none", help="comma-separated: none, K.npz, ...")
+    p.add_argument(
+        "--ringdowns", type=int, default=None, metavar="N",
+        help="run every controller from N ringdown states (seeded by --ic-seed) and give the "
+        "mean and std of every metric",
+    )  # fmt: skip
     p.add_argument("--format", choices=("csv", "md", "json", "latex"), default="md")
     handlers["evaluate"] = _cmd_evaluate
 

@@ -85,7 +85,9 @@ def add_case_group(subparsers: Any, handlers: dict[str, _Handler]) -> Any:
     Returns the group's sub-parsers, to which other ``case`` subcommands can be added (each
     setting ``case_handler`` as :func:`add_import_parser` does).
     """
-    group = subparsers.add_parser("case", help="case folders: import a PST data file, derive operating points")
+    group = subparsers.add_parser(
+        "case", help="case folders: import a PST data file, derive operating points"
+    )
     case_sub = group.add_subparsers(dest="case_command", required=True)
     add_import_parser(case_sub)
     handlers["case"] = _dispatch
