@@ -135,7 +135,8 @@ class SparseConfig:
     reweight_eps : float
         ``eps`` of the reweighting, relative to the largest normalized gain.
     admm_max_iter : int
-        ADMM iterations per round.
+        ADMM iterations per round (100: with 50, scipy 1.17 / Clarabel 0.11 stop the path's last
+        point, gamma_max, one link short of the local-only design, at 6336.8 instead of 6841.2).
     admm_tol : float
         Relative primal and dual residual at which ADMM stops.
     admm_steps : int
@@ -155,7 +156,7 @@ class SparseConfig:
     penalize_local: bool = False
     reweighting: int = 1
     reweight_eps: float = 0.1
-    admm_max_iter: int = 50
+    admm_max_iter: int = 100
     admm_tol: float = 1e-2
     admm_steps: int = 1
     admm_cg: int = 0

@@ -23,6 +23,9 @@ Action and gain
     ``P`` the removal of the mean speed; so ``u_wac = -k_max A_k obs``: ``k_max`` (0.05 pu of
     exciter reference per unit of scaled measurement, i.e. up to 0.5 pu/rad and 50 pu/pu) is
     the largest contribution of one measurement. Actions outside ``[-1, 1]`` are clipped.
+    This is ``action="full"``; ``"residual"`` and ``"scheduled"`` act around a base gain
+    ``K_0`` (:class:`ActionMap`; the gain scheduler of ``preset("scheduler")``,
+    docs/scheduler.md), and ``hold_steps`` holds one action over several control intervals.
 
 Reward
     ``r_t = -J(K(t)) / J_0`` (§II-B), ``J`` of eq. (10a) in the ``"intended"`` form
@@ -42,7 +45,9 @@ Reward
     When the closed loop is unstable the reward is ``-unstable_penalty`` (``-300``, §III-B) and
     the episode ends (``terminated``); it ends unstable too when a relative rotor angle leaves
     ``+-pi`` rad or the state is not finite. After ``max_steps`` steps (500, 10 s) it is
-    ``truncated``.
+    ``truncated``. ``penalty="remaining"`` replaces the one-off ``-300`` by the discounted cost
+    of every step left (:func:`unstable_penalty`), and ``safety="shield"`` never applies an
+    unstable (or under-damped) frozen gain at all (:func:`shield_action`).
 
 Closed-loop eigenvalues (``eigen_source``)
     ``"dmd"`` (default, the paper's black-box setting): exact DMD (eqs. (18)–(21),

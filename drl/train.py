@@ -252,8 +252,8 @@ class TrainConfig:
 
 
 #: Inter-area damping the ``scheduler`` preset's shield keeps every frozen gain at or above: the
-#: H2 PMU base design's own (0.1344, ``tests/test_train.py``), rounded down.
-SCHEDULER_ZETA_FLOOR = 0.134
+#: H2 PMU base design's own (0.134401, ``tests/test_train.py``), to four digits.
+SCHEDULER_ZETA_FLOOR = 0.1344
 
 #: The presets of ``iao train --preset``: ``quick`` (seconds, for tests and smoke runs),
 #: ``paper`` (§V: 5000 episodes of 500 steps; the shipped paper agent), ``p-index`` (the paper's
@@ -281,7 +281,7 @@ PRESETS: dict[str, TrainConfig] = {
             eigen_source="exact",
             reward="p_index",
             penalty="remaining",
-            discount=0.9,
+            discount=0.7,
             noise_sigma=0.0,
             hold_steps=25,
             safety="shield",
@@ -290,8 +290,8 @@ PRESETS: dict[str, TrainConfig] = {
         ),
         episodes=2000,
         batch_size=128,
-        buffer_size=100_000,
-        gamma=0.9,
+        buffer_size=40_000,
+        gamma=0.7,
         critic_lr=1e-3,
         hidden=256,
         exploration_sigma=0.2,

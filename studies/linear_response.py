@@ -52,6 +52,9 @@ __all__ = [
     "run_controller",
 ]
 
+#: Issue 11's bar for the gain scheduler on nominal ringdowns: P̄ at most this times PSS only's.
+SCHEDULER_BAR = 0.67
+
 NAME = "linear-response"
 TITLE = "Linear-plant responses and P(t) of every controller (Figs. 6 and 7)"
 #: Controllers of the Fig. 6 columns (suite names), in order.
@@ -61,6 +64,7 @@ _FIG7_STYLE = {
     "PSS only": {"color": GEN10_COLOUR, "ls": "-", "lw": 1.8},
     "DDPG": {"color": "tab:green", "ls": "--", "lw": 1.8},
     "DDPG + SCS": {"color": "tab:olive", "ls": "-.", "lw": 1.8},
+    "DDPG scheduler": {"color": "black", "ls": "-", "lw": 1.6},
 }
 #: Colours of the other controllers of Fig. 7, in suite order (none red or green).
 _FIG7_OTHERS = ("tab:blue", "tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:cyan")
@@ -336,6 +340,17 @@ def _verdict(table: pd.DataFrame) -> tuple[Verdict, dict[str, Any]]:
         ),
         "cumulative_p_mean": {str(k): float(v) for k, v in p.items()},
     }
+    sched, h2 = p.get("DDPG scheduler", np.nan), p.get("H2 PMU feedback", np.nan)
+    sched_scs = p.get("DDPG scheduler + SCS", np.nan)
+    numbers.update({
+        "cumulative_p_scheduler": sched,
+        "cumulative_p_scheduler_scs": sched_scs,
+        "scheduler_vs_pss_ratio": sched / pss,
+        "scheduler_scs_vs_pss_ratio": sched_scs / pss,
+        "h2_vs_pss_ratio": h2 / pss,
+        # issue 11's bar: at most the H2 PMU design's P̄ and at most 0.67 x PSS only's
+        "scheduler_meets_bar": bool(sched <= h2 and sched <= SCHEDULER_BAR * pss),
+    })  # fmt: skip
     return verdict, numbers
 
 
@@ -364,6 +379,16 @@ def _summary(
         f"{numbers['rank_ddpg_scs']} with the SCS of {len(table)}. The paper's claim (the DRL "
         f"agent lowers P̄ against PSS only) {claim}."
     )
+    if np.isfinite(numbers.get("cumulative_p_scheduler", np.nan)):
+        met = "meets" if numbers["scheduler_meets_bar"] else "misses"
+        text += (
+            f" The DDPG gain scheduler (not the paper's agent: multipliers of the H2 PMU gain "
+            f"every 0.5 s behind a stability shield) gives {numbers['cumulative_p_scheduler']:.4g}"
+            f" = {numbers['scheduler_vs_pss_ratio']:.3f} x PSS only (with its SCS "
+            f"{numbers['scheduler_scs_vs_pss_ratio']:.3f} x), against "
+            f"{numbers['h2_vs_pss_ratio']:.3f} x for the H2 PMU design: it {met} the bar of "
+            f"at most the H2 design and at most {SCHEDULER_BAR:g} x PSS only (goal 0.5 x)."
+        )
     diverged = int(table["diverged_runs"].sum())
     if diverged:
         text += f" {diverged} runs left the angle limit (P̄ cut short)."

@@ -21,6 +21,11 @@ name                      kind        design
 ``J(K) oracle``           ``static``  :func:`baselines.oracle.oracle_design` (balanced J)
 ``DDPG``                  ``agent``   the trained actor, ``K(t) = mu(y(t))``
 ``DDPG + SCS``            ``agent``   the same inside the SCS, eq. (22), threshold ``r_hat``
+``DDPG scheduler``        ``agent``   the ``scheduler``-preset agent: multipliers of the H2
+                                      PMU gain's angle and speed columns, every 0.5 s, behind
+                                      a stability and damping shield (:mod:`drl.env`)
+``DDPG scheduler + SCS``  ``agent``   the same inside the SCS, threshold chosen by a sweep on
+                                      validation ringdowns (:func:`scheduler_scs_threshold`)
 ========================  ==========  =========================================================
 
 Designs are cached per process (:func:`functools.lru_cache`): a report designs each once.
@@ -52,12 +57,14 @@ from toolbox.pss import tuned_pss
 
 __all__ = [
     "PAPER_SCS_THRESHOLD",
+    "SCS_THRESHOLDS",
     "ControllerKind",
     "Plant",
     "SuiteEntry",
     "controller_suite",
     "plant",
     "design_cache",
+    "scheduler_scs_threshold",
 ]
 
 ControllerKind = Literal["none", "state", "static", "agent"]
@@ -238,6 +245,7 @@ def controller_suite(
     scs_threshold: float = PAPER_SCS_THRESHOLD,
     max_loss_pct: float = 5.0,
     include_agent: bool = True,
+    scheduler: Path | None = None,
 ) -> tuple[SuiteEntry, ...]:
     """Every controller of the comparison (module table), in table order.
 
@@ -256,7 +264,10 @@ def controller_suite(
     max_loss_pct : float
         Largest H2 loss of the sparse design against the PMU optimum (%).
     include_agent : bool
-        Add the two DDPG entries.
+        Add the DDPG entries (the paper's agent and the scheduler, each alone and in the SCS).
+    scheduler : Path, optional
+        Training folder or checkpoint of the gain scheduler (default: the shipped one,
+        ``drl/agents/scheduler-seed0``); its SCS threshold is :func:`scheduler_scs_threshold`.
 
     Returns
     -------
@@ -265,11 +276,46 @@ def controller_suite(
     entries = [SuiteEntry("PSS only", "none", None, actuated=tuple(actuated))]
     entries.extend(_static_designs(case_name, tuple(actuated), quick, float(max_loss_pct)))
     if include_agent:
-        from drl.policy import load_policy, shipped_agent_path
+        from drl.policy import SHIPPED_SCHEDULER, load_policy, shipped_agent_path
 
         path = Path(agent) if agent is not None else shipped_agent_path()
         policy = load_policy(path, name="DDPG")
         scs = SwitchingControl(policy, threshold=scs_threshold)
         entries.append(SuiteEntry("DDPG", "agent", policy, actuated=policy.actuated))
         entries.append(SuiteEntry("DDPG + SCS", "agent", scs, actuated=policy.actuated))
+        where = Path(scheduler) if scheduler is not None else shipped_agent_path(SHIPPED_SCHEDULER)
+        sched = load_policy(where, name="DDPG scheduler")
+        threshold = scheduler_scs_threshold(where, case_name)
+        sched_scs = SwitchingControl(sched, threshold=threshold)
+        entries.append(SuiteEntry("DDPG scheduler", "agent", sched, actuated=sched.actuated))
+        entries.append(SuiteEntry("DDPG scheduler + SCS", "agent", sched_scs,
+                                  actuated=sched.actuated))  # fmt: skip
     return tuple(entries)
+
+
+#: The thresholds ``r_hat`` the scheduler's SCS is chosen from (the P of the ringdown test lies
+#: between about 0.0006 and 0.05, the paper's 0.06 above all of it).
+SCS_THRESHOLDS = (0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.06)
+#: Seed of the validation ringdowns of the threshold sweep (not the studies' seeds 0, 1, ...).
+SCS_VALIDATION_SEED = 7919
+
+
+@lru_cache(maxsize=4)
+def scheduler_scs_threshold(agent: Path, case_name: str = "new-england", count: int = 10) -> float:
+    """The SCS threshold of the ``DDPG scheduler + SCS`` entry: the :data:`SCS_THRESHOLDS` value
+    with the least mean ``P_bar`` over ``count`` validation ringdowns of the linear plant
+    (seed :data:`SCS_VALIDATION_SEED`, none of the studies' states), ties to the larger one."""
+    from drl.policy import load_policy
+    from toolbox.closedloop import evaluate_linear, ringdown_states
+
+    lin = plant(case_name).lin
+    states = ringdown_states(lin, count=count, seed=SCS_VALIDATION_SEED)
+    policy = load_policy(agent, name="DDPG scheduler")
+    best: tuple[float, float] | None = None
+    for r in sorted(SCS_THRESHOLDS, reverse=True):
+        scs = SwitchingControl(policy, threshold=r)
+        pbar = float(np.mean([evaluate_linear(lin, x, scs).metrics.cumulative_p for x in states]))
+        if best is None or pbar < best[0] - 1e-12:
+            best = (pbar, r)
+    assert best is not None
+    return best[1]

@@ -166,3 +166,42 @@ def test_scheduler_preset_checkpoint_runs_held_and_shielded(tmp_path: Path) -> N
     # the gain changes only at the decision instants 0, 0.5 s
     u_gain = np.diff(result.u_wac, axis=0)
     assert u_gain.shape[0] == 50
+
+
+def test_the_shipped_scheduler_is_the_scheduler_preset_run_and_beats_h2() -> None:
+    """``drl/agents/scheduler-seed0``: made by ``iao train --preset scheduler --seed 0``; on
+    nominal ringdowns it lowers P̄ below the H2 PMU design it schedules, and every gain it
+    applies damps the inter-area mode at least as much as that design (the shield's floor)."""
+    import json as _json
+
+    from drl.env import DEFAULT_BASE_GAIN
+    from drl.policy import SHIPPED_SCHEDULER, HeldPolicyGain, shipped_agent_path
+    from drl.train import SCHEDULER_ZETA_FLOOR, load_checkpoint, preset, read_learning_curve
+    from toolbox.closedloop import static_gain_spectrum
+    from toolbox.controllers import StaticGain, load_static_gain
+
+    folder = shipped_agent_path(SHIPPED_SCHEDULER)
+    state = load_checkpoint(folder)
+    config = TrainConfig.from_dict(_json.loads(state["config"]))
+    assert config == preset("scheduler", seed=0)
+    assert len(read_learning_curve(folder)) == config.episodes == state["episodes_done"]
+    assert (folder / "checkpoint.pt").stat().st_size < 10_000_000
+    controller = load_policy(folder)
+    assert isinstance(controller, HeldPolicyGain)
+    system = build_system(config.env)
+    lin = system.lin
+    h2 = load_static_gain(DEFAULT_BASE_GAIN)
+    states = ringdown_states(lin, count=4, seed=0)
+    ours, theirs = [], []
+    for x0 in states:
+        controller.reset((), dt_s=0.02)
+        run = evaluate_linear(lin, x0, controller)
+        assert not run.metrics.diverged
+        ours.append(run.metrics.cumulative_p)
+        theirs.append(evaluate_linear(lin, x0, h2).metrics.cumulative_p)
+    assert np.mean(ours) < 0.98 * np.mean(theirs)  # 0.951 on these four states
+    # the frozen gains of the first decisions of every run are at least as damped as the floor
+    y0 = states @ lin.C.T
+    for K in controller.policy(y0):
+        _, _, zeta = static_gain_spectrum(lin, StaticGain(K, actuated=controller.actuated))
+        assert zeta >= SCHEDULER_ZETA_FLOOR

@@ -46,9 +46,11 @@ def path(pmu: H2Problem) -> SparsePath:
     return sparse_lqr_path(pmu, count=3)
 
 
-def _bfgs_optimum(problem: H2Problem) -> float:
-    """The dense blind optimum by scipy's BFGS on normalized coordinates (an independent check)."""
-    scaled = problem.normalized(problem.signal_rms())
+def _bfgs_optimum(problem: H2Problem, start: np.ndarray | None = None) -> float:
+    """The dense blind optimum by scipy's BFGS on normalized coordinates (an independent check),
+    from ``K = 0`` or from the gain ``start``."""
+    scale = problem.signal_rms()
+    scaled = problem.normalized(scale)
     e = scipy.linalg.null_space(scaled.blind.T)
     p = problem.shape[0]
 
@@ -58,7 +60,8 @@ def _bfgs_optimum(problem: H2Problem) -> float:
             return 1e12, np.zeros_like(x)
         return ev.cost, (ev.gradient @ e).ravel()
 
-    res = scipy.optimize.minimize(fun, np.zeros(p * e.shape[1]), jac=True, method="BFGS",
+    x0 = np.zeros(p * e.shape[1]) if start is None else ((start * scale) @ e).ravel()
+    res = scipy.optimize.minimize(fun, x0, jac=True, method="BFGS",
                                   options={"gtol": 1e-8, "maxiter": 5000})  # fmt: skip
     return float(res.fun)
 
@@ -74,7 +77,10 @@ def test_gamma_zero_equals_the_lqr_for_state_feedback(plant: DesignPlant) -> Non
 def test_gamma_zero_equals_the_structured_optimum_for_pmu(plant: DesignPlant) -> None:
     problem = h2_problem(plant, actuated=(5, 7))
     design = sparse_lqr(problem, 0.0)
-    assert design.cost == pytest.approx(_bfgs_optimum(problem), rel=1e-6)
+    # at least as good as BFGS from K = 0 (which, with scipy 1.17, stops at 5574.7 in a
+    # shallower basin), and a stationary point: BFGS started at the design cannot improve it
+    assert design.cost <= _bfgs_optimum(problem) * (1 + 1e-6)
+    assert _bfgs_optimum(problem, start=design.K) == pytest.approx(design.cost, rel=1e-6)
     assert design.cost == pytest.approx(5539.294, rel=1e-6)
 
 

@@ -231,6 +231,6 @@ def test_scheduler_preset_is_the_documented_design() -> None:
     base = StaticGain(system.actions.base, actuated=env.actuated)
     _, _, zeta = static_gain_spectrum(system.lin, base)
     # the floor lies below the base design's own inter-area damping: the base passes the shield
-    assert SCHEDULER_ZETA_FLOOR <= zeta < SCHEDULER_ZETA_FLOOR + 0.001
+    assert SCHEDULER_ZETA_FLOOR <= zeta < SCHEDULER_ZETA_FLOOR + 1e-4
     with pytest.raises(TrainConfigError, match="env.discount: the 'remaining' penalty"):
         replace(cfg, gamma=0.95)
