@@ -4,8 +4,9 @@
 on the nonlinear model (eqs. (1)–(2)) through a switching scenario; both return a
 :class:`ClosedLoopResult` whose :class:`~toolbox.metrics.ClosedLoopMetrics` are computed by
 :func:`trajectory_metrics` from the PMU measurements, the wide-area signal and the gains, so no
-study special-cases a controller. For a static gain the closed-loop spectrum is added, with and
-without delay (:func:`static_gain_spectrum`).
+study special-cases a controller. For a static gain or an LTI controller
+(:class:`toolbox.dynamic.LtiController`) the closed-loop spectrum is added, with and without delay
+(:func:`toolbox.dynamic.lti_spectrum`; :func:`static_gain_spectrum` for a static gain).
 
 The paper's linear test (:func:`ringdown_states`) starts the model on its inter-area eigenvector
 with a random amplitude and phase.
@@ -24,7 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from toolbox.atomic import atomic_path, atomic_write_text
 from toolbox.controllers import ControlAction, Controller, StaticGain, measurement_generators
-from toolbox.delay import delay_spectrum
+from toolbox.dynamic import LtiController, as_controller, lti_spectrum
 from toolbox.dynamics import PowerSystemModel
 from toolbox.linear import LinearPlant, MechanicalNoise, simulate_linear
 from toolbox.linearize import LinearModel
@@ -190,6 +191,8 @@ def static_gain_spectrum(
 ) -> tuple[NDArray[np.complex128], float, float]:
     """Closed-loop eigenvalues of ``A - B K C`` (delayed: rightmost, by the spectral method).
 
+    The static case of :func:`toolbox.dynamic.lti_spectrum`, which takes any LTI controller.
+
     Returns
     -------
     eigenvalues : ndarray of complex
@@ -198,23 +201,8 @@ def static_gain_spectrum(
     interarea_zeta : float
         Damping of the closed-loop mode nearest the open-loop inter-area mode.
     """
-    cols = [lin.exciter_gens.index(g) for g in gain.actuated]
-    b = lin.B_vref[:, cols]
-    b_d = -b @ gain.K @ lin.C
-    if delay_s == 0.0:
-        lam = np.linalg.eigvals(lin.A + b_d)
-    else:
-        lam = delay_spectrum(lin.A, b_d, delay_s).eigenvalues
-    osc = lam[lam.imag > 1e-6]
-    zeta = -osc.real / np.abs(osc)
-    ia = mode_table(lin).interarea()
-    lam_ia = complex(ia["real"], ia["imag"])
-    nearest = osc[int(np.argmin(np.abs(osc - lam_ia)))]
-    return (
-        np.asarray(lam, dtype=np.complex128),
-        float(zeta.min()),
-        float(-nearest.real / abs(nearest)),
-    )
+    spec = lti_spectrum(lin, gain, delay_s=delay_s, n_rightmost=20)
+    return spec.eigenvalues, spec.least_damped_zeta, spec.interarea_zeta
 
 
 def ringdown_states(
@@ -285,6 +273,7 @@ def evaluate_linear(
     ClosedLoopResult
     """
     cfg = config or EvaluationConfig()
+    controller = as_controller(controller)
     plant = plant if plant is not None else LinearPlant.from_model(lin, cfg.dt_s)
     tr = simulate_linear(plant, x_init, controller=controller, t_end_s=cfg.t_end_s,
                          delay_s=cfg.delay_s, noise=cfg.noise)  # fmt: skip
@@ -295,12 +284,13 @@ def evaluate_linear(
         gains=tr.gain, weights=cfg.weights, diverged=tr.diverged,
         diverged_at_s=tr.diverged_at_s, cause=tr.cause,
     )  # fmt: skip
-    if isinstance(controller, StaticGain):
-        lam0, least0, ia0 = static_gain_spectrum(lin, controller)
+    if isinstance(controller, StaticGain | LtiController):
+        keep = 20 if isinstance(controller, StaticGain) else None
+        spec0 = lti_spectrum(lin, controller, n_rightmost=keep)
+        lam0, least, ia = spec0.eigenvalues, spec0.least_damped_zeta, spec0.interarea_zeta
         if cfg.delay_s > 0:
-            _, least, ia = static_gain_spectrum(lin, controller, delay_s=cfg.delay_s)
-        else:
-            least, ia = least0, ia0
+            spec = lti_spectrum(lin, controller, delay_s=cfg.delay_s, n_rightmost=keep)
+            least, ia = spec.least_damped_zeta, spec.interarea_zeta
         metrics = replace(metrics, closed_loop_eigs=tuple(complex(z) for z in lam0),
                           least_damped_zeta=least, interarea_zeta=ia)  # fmt: skip
     delta = np.zeros((len(tr.t_s), n_mac))
@@ -345,7 +335,8 @@ def full_state(model: PowerSystemModel, lin: LinearModel, dx_rel: ArrayLike) -> 
 @dataclass
 class _Recording:
     """Wraps a controller for one nonlinear run, keeping every action it takes (local to the
-    run, so the controller itself stays a pure function)."""
+    run, so a pure controller stays a pure function; a dynamic one is reset through
+    ``inner``, :func:`toolbox.dynamic.reset_controller`)."""
 
     inner: Controller
     actions: list[ControlAction] = field(default_factory=list)
@@ -389,6 +380,7 @@ def evaluate_nonlinear(
         With ``delta_rad`` relative to the reference machine, as for the linear plant.
     """
     cfg = config or EvaluationConfig()
+    controller = as_controller(controller)
     rec = _Recording(controller) if controller is not None else None
     tr = simulate_nonlinear(model, scenario, control=rec, control_interval_s=cfg.dt_s,
                             delay_s=cfg.delay_s, noise=cfg.noise, x_init=x_init,

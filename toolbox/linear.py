@@ -35,6 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from toolbox.controllers import Controller, ControllerError
 from toolbox.delay import DelayError, split_delay
+from toolbox.dynamic import as_controller, reset_controller
 from toolbox.linearize import LinearModel
 
 __all__ = [
@@ -311,7 +312,10 @@ def simulate_linear(
     x_init : array_like, shape (n,) or (batch, n)
         Initial deviation(s) from the operating point.
     controller : Controller, optional
-        The wide-area controller; ``None`` is local control only.
+        The wide-area controller; ``None`` is local control only. A dynamic controller
+        (:class:`toolbox.dynamic.DynamicController`) is reset here for the batch and the
+        interval; a python-control ``StateSpace`` is taken as ``u = -K(s) y`` on the paper's
+        actuated machines (:func:`toolbox.dynamic.as_controller`).
     t_end_s : float
         Duration (s).
     delay_s : float
@@ -344,6 +348,8 @@ def simulate_linear(
         )
     batch = x0.shape[:-1]
     m = plant.c.shape[0]
+    controller = as_controller(controller)
+    reset_controller(controller, batch, dt_s=plant.dt_s)
     acts: tuple[int, ...] = () if controller is None else tuple(controller.actuated)
     cols = plant.actuator_columns(acts) if acts else np.zeros(0, dtype=np.int64)
     b_act = plant.b_vref_d[:, cols]

@@ -63,6 +63,7 @@ from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from toolbox.delay import split_delay
+from toolbox.dynamic import as_controller, reset_controller
 from toolbox.dynamics import PowerSystemModel
 from toolbox.network import ReducedNetwork
 from toolbox.scenario import Scenario, network_configurations, reduce_configuration
@@ -1119,7 +1120,10 @@ def simulate_nonlinear(
         one entry per exciter (pu, added to the references; zero for exciters it does not
         drive), called at every control instant and held over the interval; or a
         :class:`toolbox.controllers.Controller` (its action's ``u_pu`` goes to its actuated
-        machines). Default: no wide-area control.
+        machines). Default: no wide-area control. A dynamic controller
+        (:class:`toolbox.dynamic.DynamicController`) is reset here for one run on
+        ``control_interval_s``; a python-control ``StateSpace`` is taken as ``u = -K(s) y`` on
+        the paper's actuated machines.
     control_interval_s : float
         Control (and recording) interval (s), default 0.02.
     delay_s : float
@@ -1204,4 +1208,6 @@ def simulate_nonlinear(
         backend=backend,
         pst_compatible=pst_compatible,
     )
+    control = as_controller(control)
+    reset_controller(control, (), dt_s=float(control_interval_s))
     return _Simulation(model, scenario, cfg, control, x).run()
