@@ -287,9 +287,12 @@ def save_static_gain(
     *,
     measurement_names: tuple[str, ...] = (),
     record: dict[str, Any] | None = None,
+    channel: dict[str, Any] | None = None,
 ) -> Path:
     """Write a static gain to ``path`` (.npz, atomically): ``K``, ``actuated``, ``name``,
-    ``measurement_names`` and a JSON ``record`` of how it was designed."""
+    ``measurement_names``, a JSON ``record`` of how it was designed, and, for a wide-area
+    design with a channel, the channel as JSON (``toolbox.channel.WadcChannel.to_record``;
+    read it with ``toolbox.channel.load_channel``; files without it load as before)."""
     target = Path(path)
     with atomic_path(target, suffix=".npz") as tmp:
         np.savez(
@@ -299,6 +302,7 @@ def save_static_gain(
             name=np.array(gain.name),
             measurement_names=np.array(measurement_names, dtype=str),
             record=np.array(json.dumps(record or {})),
+            **({"channel": np.array(json.dumps(channel))} if channel is not None else {}),
         )
     return target
 
