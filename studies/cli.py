@@ -18,6 +18,7 @@ import pandas as pd
 from baselines.lqr import DesignConfig, H2Problem, design_plant, h2_problem, lqr_design
 from baselines.oracle import oracle_design
 from baselines.sparse_lqr import SparseConfig, SparseDesign, sparse_lqr, sparse_lqr_path
+from baselines.wadc_design import design_channel_h2
 from studies.common import StudyError
 from toolbox.case import (
     Case,
@@ -28,6 +29,7 @@ from toolbox.case import (
     load_pss_table,
     write_pss_table,
 )
+from toolbox.channel import MEASUREMENTS, WadcChannel, load_wadc_controller
 from toolbox.closedloop import (
     ClosedLoopResult,
     EvaluationConfig,
@@ -41,9 +43,9 @@ from toolbox.controllers import (
     ControllerError,
     StaticGain,
     SwitchingControl,
-    load_static_gain,
     save_static_gain,
 )
+from toolbox.dynamic import gain_margin, lti_delay_margin
 from toolbox.dynamics import ModelError, PowerSystemModel, build_model
 from toolbox.linear import MechanicalNoise
 from toolbox.linearize import LinearModel, linearize
@@ -190,7 +192,7 @@ def _controller_option(value: str, scs: float | None) -> Controller | None:
 
         ctl = load_policy(path)
     else:
-        ctl = load_static_gain(value)
+        ctl = load_wadc_controller(value)  # the gain, inside its channel if it has one
     return SwitchingControl(ctl, threshold=scs) if scs is not None else ctl
 
 
@@ -276,8 +278,32 @@ def _sparse_design(
     return sparse_lqr(problem, args.gamma, config=cfg), {"config": cfg.to_record()}
 
 
+def _channel_design(args: argparse.Namespace, lin: LinearModel) -> int:
+    """``iao design ... --channel NAME``: the H2 gain on the channel-augmented plant."""
+    if args.controller == "oracle" or args.feedback != "pmu" or args.gamma or args.path:
+        raise ValueError(
+            "--channel: channel designs are the H2 PMU optimum (--controller lqr or sparse-lqr "
+            "--gamma 0, --feedback pmu)"
+        )
+    channel = WadcChannel(measurement=args.channel, washout_s=args.washout, u_max_pu=args.u_max)
+    d = design_channel_h2(lin, channel, actuated=_actuated_option(args.actuated), rho=args.rho,
+                          min_gain_margin=args.min_gain_margin)  # fmt: skip
+    record = {"case": args.case, "pss": args.pss, "controller": "h2-channel", **d.to_record()}
+    out = save_static_gain(d.gain, args.out, measurement_names=d.measurement_names,
+                           record=record, channel=channel.to_record())  # fmt: skip
+    gm = d.gain_margin
+    print(
+        f"wrote {out}: {d.gain.name}, {args.channel} channel on {list(d.gain.actuated)}, K "
+        f"{d.gain.K.shape[0]}x{d.gain.K.shape[1]}, H2 cost {d.design.cost:.6g}, rho {d.rho:g}, "
+        f"gain margin {gm.lower:.3g}-{gm.upper:.3g}, delay margin {d.delay_margin_s:.3f} s"
+    )
+    return 0
+
+
 def _cmd_design(args: argparse.Namespace) -> int:
     _, lin = _plant(args)
+    if args.channel is not None:
+        return _channel_design(args, lin)
     plant = design_plant(lin, config=DesignConfig(rho=args.rho))
     actuated = _actuated_option(args.actuated)
     if args.controller == "oracle" and args.feedback != "pmu":
@@ -305,13 +331,18 @@ def _cmd_design(args: argparse.Namespace) -> int:
                        "actuated": list(problem.actuated), "design": plant.config.to_record(),
                        **design.to_record(), **extra})  # fmt: skip
     names = problem.measurement_names
-    out = save_static_gain(StaticGain(k, actuated=problem.actuated, name=name), args.out,
-                           measurement_names=names, record=record)  # fmt: skip
+    gain = StaticGain(k, actuated=problem.actuated, name=name)
+    margins = ""
+    if args.feedback == "pmu":
+        gm, tau = gain_margin(lin, gain), lti_delay_margin(lin, gain)
+        record.update({"gain_margin": [gm.lower, gm.upper], "delay_margin_s": tau})
+        margins = f", gain margin {gm.lower:.3g}-{gm.upper:.3g}, delay margin {tau:.3f} s"
+    out = save_static_gain(gain, args.out, measurement_names=names, record=record)
     print(
         f"wrote {out}: {name}, {args.feedback} feedback on {list(problem.actuated)}, K "
         f"{k.shape[0]}x{k.shape[1]}, H2 cost {cost:.6g} (open loop {plant.open_loop_cost:.6g}), "
         f"inter-area zeta {spectrum.interarea_zeta:.4f}, least zeta "
-        f"{spectrum.least_damped_zeta:.4f}, max Re {spectrum.max_real:.4f}"
+        f"{spectrum.least_damped_zeta:.4f}, max Re {spectrum.max_real:.4f}{margins}"
     )
     return 0
 
@@ -437,6 +468,16 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, _Handler]]:
     p.add_argument(
         "--max-loss", type=float, default=5.0,
         help="--path: write the design with the fewest links within this loss (%%)",
+    )  # fmt: skip
+    p.add_argument(
+        "--channel", choices=MEASUREMENTS, default=None,
+        help="design the H2 PMU gain on this WADC channel (saved with the gain)",
+    )  # fmt: skip
+    p.add_argument("--washout", type=float, default=None, help="--channel: washout Tw (s)")
+    p.add_argument("--u-max", type=float, default=None, help="--channel: output limit (pu)")
+    p.add_argument(
+        "--min-gain-margin", type=float, default=None,
+        help="--channel: raise rho until the upper gain margin is at least this (e.g. 2)",
     )  # fmt: skip
     p.add_argument("--out", required=True, help="output gain file (.npz)")
     handlers["design"] = _cmd_design

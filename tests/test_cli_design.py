@@ -99,3 +99,27 @@ def test_design_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert not Path(out).exists()
     with pytest.raises(SystemExit):
         main(["design", "--controller", "sparse-lqr", "--gamma", "1", "--path", "--out", out])
+
+
+def test_design_on_a_channel_then_simulate(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from toolbox.channel import WadcChannel, load_channel
+
+    out = tmp_path / "h2_angles.npz"
+    code, text, _ = _run(capsys, "design", "--controller", "lqr", "--channel", "angles",
+                         "--washout", "3", "--u-max", "0.1", "--out", str(out))  # fmt: skip
+    assert code == 0 and "angles channel" in text and "gain margin 0-" in text
+    assert load_channel(out) == WadcChannel(measurement="angles", washout_s=3.0, u_max_pu=0.1)
+    assert load_static_gain(out).K.shape == (4, 9)
+    rec = _record(out)
+    assert rec["controller"] == "h2-channel" and rec["delay_margin_s"] > 0.1  # type: ignore[operator]
+    traj = tmp_path / "run.npz"
+    code, text, _ = _run(capsys, "simulate", "--plant", "nonlinear", "--scenario", "paper-fault",
+                         "--t-end", "2", "--controller", str(out), "--out", str(traj))  # fmt: skip
+    assert code == 0 and "ok" in text
+    with np.load(traj) as data:
+        assert np.abs(data["u_wac"]).max() <= 0.1 + 1e-12
+    code, _, err = _run(capsys, "design", "--controller", "oracle", "--channel", "angles",
+                        "--out", str(tmp_path / "x.npz"))  # fmt: skip
+    assert code == 2 and "--channel: channel designs are the H2 PMU optimum" in err

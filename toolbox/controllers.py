@@ -294,16 +294,17 @@ def save_static_gain(
     design with a channel, the channel as JSON (``toolbox.channel.WadcChannel.to_record``;
     read it with ``toolbox.channel.load_channel``; files without it load as before)."""
     target = Path(path)
+    arrays: dict[str, NDArray[Any]] = {
+        "K": gain.K,
+        "actuated": np.array(gain.actuated, dtype=np.int64),
+        "name": np.array(gain.name),
+        "measurement_names": np.array(measurement_names, dtype=str),
+        "record": np.array(json.dumps(record or {})),
+    }
+    if channel is not None:
+        arrays["channel"] = np.array(json.dumps(channel))
     with atomic_path(target, suffix=".npz") as tmp:
-        np.savez(
-            tmp,
-            K=gain.K,
-            actuated=np.array(gain.actuated, dtype=np.int64),
-            name=np.array(gain.name),
-            measurement_names=np.array(measurement_names, dtype=str),
-            record=np.array(json.dumps(record or {})),
-            **({"channel": np.array(json.dumps(channel))} if channel is not None else {}),
-        )
+        np.savez(tmp, **arrays)  # type: ignore[arg-type]
     return target
 
 
