@@ -179,3 +179,34 @@ def design_channel_h2(
         delay_margin_s=lti_delay_margin(lin, lti, tau_max_s=2.0),
         measurement_names=problem.measurement_names,
     )
+
+
+def delayed_h2_problem(problem: H2Problem, delay_s: float, *, order: int = 4) -> H2Problem:
+    """The PMU problem with a Padé model of the delay on every actuated input.
+
+    ``x' = A x + B u(t - tau)``, ``u(t - tau) ~ (A_N, B_N, C_N, D_N)`` of
+    :func:`toolbox.delay.pade_delay` per input (for the same delay on every channel of a static
+    gain this is the delay on the measurement): swing state ``[z; p]``, ``z' = A_s z + B (C_q p +
+    D_N u)``, ``p' = A_q p + B_q u``; the gain sees ``y`` only. Designing on it makes the H2 gain
+    aware of the delay; check the result without and with the true delay
+    (:func:`toolbox.dynamic.lti_spectrum`).
+    """
+    from toolbox.delay import pade_delay
+
+    if not (np.isfinite(delay_s) and delay_s > 0):
+        raise ValueError(f"delay_s: expected a finite value > 0, got {delay_s!r}")
+    pade = pade_delay(delay_s, order)
+    an, bn, cn = np.asarray(pade.A), np.asarray(pade.B), np.asarray(pade.C)
+    dn = float(np.asarray(pade.D)[0, 0])
+    p = problem.b.shape[1]
+    eye = np.eye(p)
+    aq, bq, cq = np.kron(eye, an), np.kron(eye, bn), np.kron(eye, cn)
+    plant = problem.plant
+    r, nq = plant.a.shape[0], aq.shape[0]
+    a = np.block([[plant.a, problem.b @ cq], [np.zeros((nq, r)), aq]])
+    b = np.vstack([dn * problem.b, bq])
+    b2 = np.vstack([plant.b2, np.zeros((nq, plant.b2.shape[1]))])
+    qq = scipy.linalg.block_diag(plant.q, np.zeros((nq, nq)))
+    m = np.hstack([problem.m, np.zeros((problem.m.shape[0], nq))])
+    aug = replace(plant, a=a, b2=b2, q=qq, c=m)
+    return replace(problem, plant=aug, b=b, m=m)

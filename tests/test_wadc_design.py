@@ -43,3 +43,17 @@ def test_channel_problem_without_washout_is_blind(rel: LinearModel) -> None:
         channel_h2_problem(problem, WadcChannel(n_mac=3))
     with pytest.raises(ValueError, match="expected a PMU problem"):
         channel_h2_problem(h2_problem(design_plant(rel), feedback="state"), WadcChannel())
+
+
+def test_delayed_problem(rel: LinearModel) -> None:
+    from baselines.wadc_design import delayed_h2_problem
+
+    problem = h2_problem(design_plant(rel))
+    delayed = delayed_h2_problem(problem, 0.8, order=3)
+    assert delayed.plant.a.shape[0] == problem.plant.a.shape[0] + 4 * 3
+    assert delayed.shape == problem.shape
+    # with K = 0 the Padé states are not excited: the same open-loop cost
+    zero = np.zeros(problem.shape)
+    assert delayed.evaluate(zero).cost == pytest.approx(problem.evaluate(zero).cost, rel=1e-9)
+    with pytest.raises(ValueError, match="delay_s: expected a finite value > 0"):
+        delayed_h2_problem(problem, 0.0)
