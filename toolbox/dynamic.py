@@ -535,19 +535,17 @@ def lti_spectrum(
         raise ControllerError(f"delay_s: expected a finite value >= 0, got {delay_s!r}")
     if method not in ("exact", "pade"):
         raise ControllerError(f"method: expected 'exact' or 'pade', got {method!r}")
-    ar, br, n0 = _deflate(a0, b_d)
+    n0 = _deflate(a0, b_d)[2]
     keep = 30 + a0.shape[0] - lin.A.shape[0] if n_rightmost is None else int(n_rightmost)
-
-    def roots(a: FloatArray, bd: FloatArray) -> ComplexArray:
-        if delay_s == 0.0:
-            return np.asarray(np.linalg.eigvals(a + bd), dtype=np.complex128)
-        if method == "exact":
-            return delay_spectrum(a, bd, delay_s, n_rightmost=keep).eigenvalues
+    if delay_s == 0.0:
+        lam = np.asarray(np.linalg.eigvals(a0 + b_d), dtype=np.complex128)
+    elif method == "exact":
+        lam = delay_spectrum(a0, b_d, delay_s, n_rightmost=keep).eigenvalues
+    else:
         order = pade_order_for_delay(delay_s) if pade_order is None else int(pade_order)
-        return np.asarray(np.linalg.eigvals(_pade_loop(a, bd, delay_s, order)), np.complex128)
-
-    lam = roots(a0, b_d)
-    lam_r = roots(ar, br) if n0 else lam
+        lam = np.asarray(np.linalg.eigvals(_pade_loop(a0, b_d, delay_s, order)), np.complex128)
+    # the structural zeros are the n0 roots nearest 0; the rest decide stability
+    lam_r = np.delete(lam, np.argsort(np.abs(lam))[:n0]) if n0 else lam
     used = "none" if delay_s == 0.0 else method
     osc = lam[lam.imag > OSCILLATORY_IMAG]
     zeta = damping_ratio(osc) if osc.size else np.array([1.0])
