@@ -126,6 +126,7 @@ def design_channel_h2(
     rho: float = 1.0,
     min_gain_margin: float | None = None,
     max_rho: float = 1e4,
+    design_delay_s: float | None = None,
     name: str | None = None,
 ) -> ChannelDesign:
     """The centralized H2 gain on ``channel`` (sparse H2 at ``gamma = 0``) and its margins.
@@ -144,6 +145,9 @@ def design_channel_h2(
     min_gain_margin : float, optional
         Enforce an upper gain margin of at least this: ``rho`` is multiplied by 4 until the
         design's margin holds (or ``max_rho`` is passed, then a ``RuntimeError``).
+    design_delay_s : float, optional
+        Design for this communication delay (s): a Padé model of order 4 on the inputs
+        (:func:`delayed_h2_problem`); the margins are still those of the true loop.
     name : str, optional
         Label (default ``"H2 <measurement>"``, with the washout).
 
@@ -157,6 +161,8 @@ def design_channel_h2(
     while True:
         plant = design_plant(lin, config=DesignConfig(rho=weight))
         problem = channel_h2_problem(h2_problem(plant, actuated=actuated, feedback="pmu"), channel)
+        if design_delay_s is not None:
+            problem = delayed_h2_problem(problem, design_delay_s)
         design = sparse_lqr(problem, 0.0)
         gain = StaticGain(design.K, actuated=problem.actuated, name=label)
         lti = channel.lti(gain)

@@ -286,8 +286,9 @@ def _channel_design(args: argparse.Namespace, lin: LinearModel) -> int:
             "--gamma 0, --feedback pmu)"
         )
     channel = WadcChannel(measurement=args.channel, washout_s=args.washout, u_max_pu=args.u_max)
+    delay = None if args.design_delay_ms is None else args.design_delay_ms / 1000.0
     d = design_channel_h2(lin, channel, actuated=_actuated_option(args.actuated), rho=args.rho,
-                          min_gain_margin=args.min_gain_margin)  # fmt: skip
+                          min_gain_margin=args.min_gain_margin, design_delay_s=delay)  # fmt: skip
     record = {"case": args.case, "pss": args.pss, "controller": "h2-channel", **d.to_record()}
     out = save_static_gain(d.gain, args.out, measurement_names=d.measurement_names,
                            record=record, channel=channel.to_record())  # fmt: skip
@@ -478,6 +479,10 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, _Handler]]:
     p.add_argument(
         "--min-gain-margin", type=float, default=None,
         help="--channel: raise rho until the upper gain margin is at least this (e.g. 2)",
+    )  # fmt: skip
+    p.add_argument(
+        "--design-delay-ms", type=float, default=None,
+        help="--channel: design for this delay (ms, a Pade model on the inputs)",
     )  # fmt: skip
     p.add_argument("--out", required=True, help="output gain file (.npz)")
     handlers["design"] = _cmd_design

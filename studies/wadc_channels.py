@@ -48,6 +48,12 @@ DESIGNS: tuple[tuple[str, WadcChannel, float | None], ...] = (
     ("H2 angles Tw3 lim0.1 GM2",
      WadcChannel(measurement="angles", washout_s=3.0, u_max_pu=0.1), 2.0),
 )  # fmt: skip
+#: Designs for a delay (label, channel, delay in s), with a Padé model of the delay.
+DELAY_DESIGNS: tuple[tuple[str, WadcChannel, float], ...] = (
+    ("H2 all Tw3 lim0.1 D800", WadcChannel(washout_s=3.0, u_max_pu=0.1), 0.8),
+    ("H2 angles Tw3 lim0.1 D800",
+     WadcChannel(measurement="angles", washout_s=3.0, u_max_pu=0.1), 0.8),
+)  # fmt: skip
 
 
 def linear_ratio(lin: LinearModel, controller: Controller | None, count: int = 10) -> float:
@@ -95,9 +101,13 @@ def main() -> None:
     fault = load_scenario("paper-fault", case=case)
     pss_fault = evaluate_nonlinear(model, fault).metrics.cumulative_p
     rows = []
-    chosen = [d for d in DESIGNS if not args.only or d[0] in args.only.split(",")]
-    for label, channel, gm_min in chosen:
-        d = design_channel_h2(lin, channel, min_gain_margin=gm_min, name=label)
+    every: list[tuple[str, WadcChannel, float | None, float | None]]
+    every = [(lab, ch, gm, None) for lab, ch, gm in DESIGNS]
+    every += [(lab, ch, None, tau) for lab, ch, tau in DELAY_DESIGNS]
+    chosen = [d for d in every if not args.only or d[0] in args.only.split(",")]
+    for label, channel, gm_min, tau in chosen:
+        d = design_channel_h2(lin, channel, min_gain_margin=gm_min, design_delay_s=tau,
+                              name=label)  # fmt: skip
         save_static_gain(d.gain, args.out / f"{label.replace(' ', '_')}.npz",
                          channel=channel.to_record(), record=d.to_record())  # fmt: skip
         row: dict[str, object] = {
