@@ -348,6 +348,11 @@ class ReferencedSwitching:
         """The SCS's label."""
         return self.scs.name
 
+    @property
+    def inner(self) -> SwitchingControl:
+        """The wrapped SCS (through which the simulators reset a dynamic controller inside)."""
+        return self.scs
+
     def __call__(self, t_s: float, y: FloatArray) -> ControlAction:
         """The inner action where ``P(y - y_ref(t)) > threshold``, zero elsewhere."""
         yy = np.asarray(y, dtype=np.float64)
