@@ -23,7 +23,7 @@ import torch
 from numpy.typing import ArrayLike, NDArray
 
 from drl.ddpg import Actor
-from drl.env import ActionMap, EnvSystem, build_system, shield_action
+from drl.env import ActionMap, EnvConfig, build_system, shield_action
 from drl.train import TrainConfig, load_checkpoint
 from toolbox.controllers import ControlAction, ControllerError, PolicyGain
 
@@ -74,20 +74,23 @@ class ActorGain:
         The trained actor ``mu`` (evaluated without gradients, in float32).
     actions : ActionMap
         Observation scaling and action-to-gain map of the training environment.
+    shield : EnvConfig or None
+        The training environment's settings when it shielded the actions
+        (``safety="shield"``): the same shield runs here, on that environment's design model.
     """
 
     actor: Actor
     actions: ActionMap
-    shield: EnvSystem | None = None
+    shield: EnvConfig | None = None
 
     def __call__(self, y: ArrayLike) -> FloatArray:
         """``K`` of shape ``(..., p, m)`` for measurements ``y`` of shape ``(..., m)``."""
         obs = self.actions.scaling.observation(y)
         with torch.no_grad():
             action = self.actor(torch.as_tensor(obs, dtype=torch.float32)).double().numpy()
-        if self.shield is not None:
+        if self.shield is not None:  # the system is built once per process (cached)
             flat = action.reshape(-1, action.shape[-1])
-            action = shield_action(self.shield, flat)[0].reshape(action.shape)
+            action = shield_action(build_system(self.shield), flat)[0].reshape(action.shape)
         return self.actions.gain(action)
 
 
@@ -184,7 +187,7 @@ def load_policy(path: str | os.PathLike[str], *, name: str = "DDPG") -> PolicyGa
     actor.load_state_dict(weights)
     actor.eval()
     actions = ActionMap.from_config(config.env, n_mac=(obs_dim + 1) // 2)
-    shield = build_system(config.env) if config.env.safety == "shield" else None
+    shield = config.env if config.env.safety == "shield" else None
     gain = ActorGain(actor, actions, shield)
     if config.env.hold_steps > 1:
         return HeldPolicyGain(gain, config.env.actuated, obs_dim, config.env.hold_steps, name)

@@ -78,6 +78,7 @@ from toolbox.closedloop import (
 )
 from toolbox.controllers import StaticGain
 from toolbox.dmd import estimate_modes, pair_eigenvalues
+from toolbox.dynamic import lti_spectrum
 from toolbox.linear import LinearPlant
 from toolbox.linearize import LinearModel
 from toolbox.metrics import ClosedLoopMetrics, interarea_angle
@@ -383,6 +384,9 @@ def _spectra(
         elif entry.kind == "static" and entry.static_gain is not None:
             lam = static_gain_spectrum(lin, entry.static_gain)[0]
             out.append(_paired(entry.name, entry.name, "A - B K C", lam, em))
+        elif entry.kind == "dynamic":
+            lam = lti_spectrum(lin, entry.controller).eigenvalues
+            out.append(_paired(entry.name, entry.name, "plant + LTI controller", lam, em))
         else:
             for t_s, gain in frozen.get(entry.name, ()):
                 snapshot = StaticGain(gain, actuated=entry.actuated, name=entry.name)

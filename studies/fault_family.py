@@ -65,7 +65,7 @@ TITLE = "Every controller through a family of three-phase faults (nonlinear plan
 #: The label of the controller without wide-area control in the suite.
 BASELINE = "PSS only"
 #: The suite kinds that run on the nonlinear plant.
-PMU_KINDS = ("none", "static", "agent")
+PMU_KINDS = ("none", "static", "dynamic", "agent")
 #: Faults per parallel task (one plant build per task).
 CHUNK = 10
 

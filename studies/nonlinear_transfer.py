@@ -66,7 +66,7 @@ FloatArray = NDArray[np.float64]
 #: The label of the controller without wide-area control in the suite.
 BASELINE = "PSS only"
 #: The suite kinds that run on the nonlinear plant (a PMU measurement is all they need).
-PMU_KINDS = ("none", "static", "agent")
+PMU_KINDS = ("none", "static", "dynamic", "agent")
 
 
 @dataclass(frozen=True)

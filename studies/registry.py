@@ -42,6 +42,7 @@ STUDIES: dict[str, str] = {
     "comparison": "studies.comparison",
     "sparsity": "studies.sparsity",
     "fault-family": "studies.fault_family",
+    "operating-points": "studies.operating_points",
 }
 
 

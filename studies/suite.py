@@ -19,6 +19,8 @@ name                      kind        design
 ``sparse H2``             ``static``  the fewest-links design of the sparsity-promoting path
                                       within ``max_loss_pct`` of the PMU optimum
 ``J(K) oracle``           ``static``  :func:`baselines.oracle.oracle_design` (balanced J)
+``H2 WADC channel``       ``dynamic`` H2 on the channel-augmented plant (:data:`SUITE_CHANNEL`:
+                                      speed differences, 3 s washout, 0.1 pu limit, rho 64)
 ``DDPG``                  ``agent``   the trained actor, ``K(t) = mu(y(t))``
 ``DDPG + SCS``            ``agent``   the same inside the SCS, eq. (22), threshold ``r_hat``
 ``DDPG scheduler``        ``agent``   the ``scheduler``-preset agent: multipliers of the H2
@@ -48,8 +50,10 @@ from numpy.typing import NDArray
 from baselines.lqr import DesignConfig, H2Problem, design_plant, h2_problem, lqr_design
 from baselines.oracle import oracle_design
 from baselines.sparse_lqr import SparseConfig, sparse_lqr, sparse_lqr_path
+from baselines.wadc_design import design_channel_h2
 from toolbox.atomic import atomic_path
 from toolbox.case import load_case
+from toolbox.channel import WadcChannel
 from toolbox.controllers import PAPER_ACTUATED, Controller, StaticGain, SwitchingControl
 from toolbox.dynamics import PowerSystemModel, build_model
 from toolbox.linearize import LinearModel, linearize
@@ -67,7 +71,7 @@ __all__ = [
     "scheduler_scs_threshold",
 ]
 
-ControllerKind = Literal["none", "state", "static", "agent"]
+ControllerKind = Literal["none", "state", "static", "dynamic", "agent"]
 #: The paper's SCS threshold r_hat (§IV-B, Fig. 4).
 PAPER_SCS_THRESHOLD = 0.06
 
@@ -106,7 +110,7 @@ class SuiteEntry:
     ----------
     name : str
         Label in every table and legend.
-    kind : {"none", "state", "static", "agent"}
+    kind : {"none", "state", "static", "dynamic", "agent"}
         How it is evaluated: ``"state"`` needs the full state (linear plant only).
     controller : Controller or None
         For the evaluator (``None``: PSS only, and for ``"state"``).
@@ -138,7 +142,7 @@ def _pmu_problem(case_name: str, actuated: tuple[int, ...]) -> H2Problem:
 
 
 _DESIGN_CACHE: list[Path] = []
-_CACHE_VERSION = 1
+_CACHE_VERSION = 2
 
 
 @contextmanager
@@ -177,7 +181,15 @@ _DESIGNS: tuple[tuple[str, ControllerKind], ...] = (
     ("H2 PMU feedback", "static"),
     ("sparse H2", "static"),
     ("J(K) oracle", "static"),
+    ("H2 WADC channel", "dynamic"),
 )
+#: The WADC channel of the suite's dynamic design (issue 12): inter-area speed differences
+#: ``omega_i - omega_10``, a 3 s washout on each, the output limited to 0.1 pu, and the H2 gain
+#: designed on the plant with the washout states at ``rho = 64``, which gives it a gain
+#: margin of 5.1 and a delay margin beyond 2 s (``iao design --controller lqr --channel
+#: speed-differences --washout 3 --u-max 0.1 --rho 64``; docs/api.md §16).
+SUITE_CHANNEL = WadcChannel(measurement="speed-differences", washout_s=3.0, u_max_pu=0.1)
+SUITE_CHANNEL_RHO = 64.0
 
 
 def _entries_from_arrays(data: dict[str, NDArray[Any]]) -> tuple[SuiteEntry, ...]:
@@ -186,9 +198,13 @@ def _entries_from_arrays(data: dict[str, NDArray[Any]]) -> tuple[SuiteEntry, ...
     entries = []
     for (name, kind), cost in zip(_DESIGNS, data["costs"], strict=True):
         gain = np.asarray(data[name], dtype=np.float64)
-        static = StaticGain(gain, actuated=acts, name=name) if kind == "static" else None
+        controller: Controller | None = None
+        if kind == "static":
+            controller = StaticGain(gain, actuated=acts, name=name)
+        elif kind == "dynamic":
+            controller = SUITE_CHANNEL.controller(StaticGain(gain, actuated=acts, name=name))
         state = gain if kind == "state" else None
-        entries.append(SuiteEntry(name, kind, static, state_gain=state, actuated=acts,
+        entries.append(SuiteEntry(name, kind, controller, state_gain=state, actuated=acts,
                                   h2_cost=float(cost)))  # fmt: skip
     return tuple(entries)
 
@@ -226,8 +242,10 @@ def _design(
         ok = [d for d in path.designs if d.cost <= limit] or [h2]
         sparse = min(ok, key=lambda d: (d.links, d.cost))
     oracle = oracle_design(problem)
-    gains = (lqr.K, h2.K, sparse.K, oracle.K)
-    costs = (lqr.cost, h2.cost, sparse.cost, oracle.h2_cost)
+    channel = design_channel_h2(lin, SUITE_CHANNEL, actuated=actuated, rho=SUITE_CHANNEL_RHO,
+                                name="H2 WADC channel")  # fmt: skip
+    gains = (lqr.K, h2.K, sparse.K, oracle.K, channel.gain.K)
+    costs = (lqr.cost, h2.cost, sparse.cost, oracle.h2_cost, channel.design.cost)
     data: dict[str, NDArray[Any]] = {
         name: np.asarray(k) for (name, _), k in zip(_DESIGNS, gains, strict=True)
     }

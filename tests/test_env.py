@@ -224,7 +224,7 @@ def test_vec_env_errors() -> None:
         ({"actuated": (4, 4)}, "actuated"),
         ({"max_steps": 0}, "max_steps"),
         ({"noise_sigma": -1.0}, "noise_sigma"),
-        ({"reward": "energy"}, "reward: expected 'j' or 'p_index'"),
+        ({"reward": "energy"}, "reward: expected 'j', 'p_index' or 'p_decay'"),
         ({"p_scale": 0.0}, "p_scale"),
     ],
 )

@@ -22,7 +22,8 @@ from studies.suite import controller_suite, plant
 from toolbox.closedloop import ringdown_states
 
 CONTROLLERS = {"PSS only", "LQR (full state)", "H2 PMU feedback", "sparse H2", "J(K) oracle",
-               "DDPG", "DDPG + SCS"}  # fmt: skip
+               "H2 WADC channel", "DDPG", "DDPG + SCS", "DDPG scheduler",
+               "DDPG scheduler + SCS"}  # fmt: skip
 STATIC = {"H2 PMU feedback", "sparse H2", "J(K) oracle"}
 CFG = dr.DelayRobustnessConfig.quick()
 

@@ -14,7 +14,8 @@ from studies.common import Executor, StudyContext, StudyError, StudyResult, fini
 from studies.registry import run_study
 from toolbox.fault_family import FaultFamilyConfig
 
-STATIC = {"PSS only", "H2 PMU feedback", "sparse H2", "J(K) oracle"}
+#: The quick study's controllers: the suite without the agents (static gains and the channel).
+STATIC = {"PSS only", "H2 PMU feedback", "sparse H2", "J(K) oracle", "H2 WADC channel"}
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +124,7 @@ def test_output_limit_rows(tmp_path: Path) -> None:
     res = ff.run(ctx, cfg)
     runs = res.tables["fault_family_runs"]
     limited = runs[runs["controller"].str.endswith(", |u| <= 0.05 pu")]
-    assert len(limited) == 2 * 3 and (limited["max_u_pu"] <= 0.05 + 1e-12).all()
+    assert len(limited) == 2 * 4 and (limited["max_u_pu"] <= 0.05 + 1e-12).all()
 
 
 def test_no_post_fault_equilibrium_falls_back(

@@ -20,8 +20,9 @@ from studies.registry import run_study
 from studies.suite import SuiteEntry, plant
 from toolbox.closedloop import EvaluationConfig, ringdown_states
 
-SUITE = ("PSS only", "LQR (full state)", "H2 PMU feedback", "sparse H2", "J(K) oracle", "DDPG",
-         "DDPG + SCS")  # fmt: skip
+SUITE = ("PSS only", "LQR (full state)", "H2 PMU feedback", "sparse H2", "J(K) oracle",
+         "H2 WADC channel", "DDPG", "DDPG + SCS", "DDPG scheduler",
+         "DDPG scheduler + SCS")  # fmt: skip
 
 
 @pytest.fixture(scope="module")

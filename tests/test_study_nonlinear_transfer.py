@@ -20,8 +20,9 @@ from studies.common import (
 from studies.registry import run_study
 from studies.suite import controller_suite
 
-PMU_CONTROLLERS = {"PSS only", "H2 PMU feedback", "sparse H2", "J(K) oracle", "DDPG",
-                   "DDPG + SCS"}  # fmt: skip
+PMU_CONTROLLERS = {"PSS only", "H2 PMU feedback", "sparse H2", "J(K) oracle",
+                   "H2 WADC channel", "DDPG", "DDPG + SCS", "DDPG scheduler",
+                   "DDPG scheduler + SCS"}  # fmt: skip
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,217 @@
+"""Every controller on operating points it was not designed for (linear ringdowns).
+
+Every design of :func:`studies.suite.controller_suite` (and both agents) is made, or trained, on
+the nominal New England operating point. This study runs each of them, unchanged, on derived
+operating points (:mod:`toolbox.operating_point`: N-1 line outages and load scaling, the local
+PSS kept as tuned at nominal), from the inter-area ringdown states of *that* point's linear
+model, and compares each with PSS only at the same point. A point is built and linearized once
+per task (:func:`studies.common.parallel_map`, one task per point).
+
+None of the points is in the scheduler's training (it saw the nominal point only), so they are
+all held out for it; the list is in the table and in ``numbers.json``.
+
+Tables:
+
+- ``operating_points_runs``: one row per point and controller: mean ``P_bar`` over the
+  ringdowns, its ratio to PSS only at the point, how many runs left the angle limit, and
+  whether PSS only's open loop is stable there;
+- ``operating_points_summary``: one row per controller over the points where PSS only is
+  stable: on how many it stays stable, the mean ratio over those, the worst ratio.
+
+Verdict ``"n/a"`` (the paper tests the nominal point only).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from studies.common import StudyContext, StudyError, StudyResult, one_blas_thread, parallel_map
+from studies.suite import controller_suite
+from toolbox.case import load_case
+from toolbox.closedloop import evaluate_linear, ringdown_states
+from toolbox.controllers import Controller
+from toolbox.dynamics import build_model
+from toolbox.linearize import linearize
+from toolbox.operating_point import OperatingPoint, derive_case
+from toolbox.pss import tuned_pss
+
+__all__ = ["NAME", "TITLE", "OperatingPointsConfig", "run"]
+
+NAME = "operating-points"
+TITLE = "Every controller on operating points it was not designed for (N-1 outages, load)"
+
+#: The controller without wide-area control.
+BASELINE = "PSS only"
+#: A mean ``P_bar`` this many times PSS only's, or a run that leaves the angle limit, counts as
+#: unstable at the point (a stable loop stays within a few times PSS only's).
+UNSTABLE_RATIO = 20.0
+#: The default points: outages the ops survey found to stress the nominal H2 gain (16-17,
+#: 21-22) or not (14-15, 17-18, 4-14), and loads 5 % either side (docs/operating_points.md).
+DEFAULT_POINTS: tuple[OperatingPoint, ...] = (
+    OperatingPoint(outages=((14, 15),)),
+    OperatingPoint(outages=((17, 18),)),
+    OperatingPoint(outages=((16, 17),)),
+    OperatingPoint(outages=((21, 22),)),
+    OperatingPoint(outages=((4, 14),)),
+    OperatingPoint(load_scale=0.95),
+    OperatingPoint(load_scale=1.05),
+)
+
+
+@dataclass(frozen=True)
+class OperatingPointsConfig:
+    """Settings of the operating-points study.
+
+    Attributes
+    ----------
+    case_name : str
+        The nominal case (its tuned PSS are kept at every point).
+    points : tuple of OperatingPoint
+        The derived points (the nominal point is always run first, as the reference row).
+    n_states : int
+        Ringdown states per point (seeded by the context's seed).
+    t_end_s : float
+        Duration of each ringdown (s).
+    include_agent : bool
+        Include the DDPG entries of the suite.
+    """
+
+    case_name: str = "new-england"
+    points: tuple[OperatingPoint, ...] = field(default_factory=lambda: DEFAULT_POINTS)
+    n_states: int = 6
+    t_end_s: float = 10.0
+    include_agent: bool = True
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.n_states, int) and self.n_states >= 1):
+            raise StudyError(f"n_states: expected an integer >= 1, got {self.n_states!r}")
+        if not (np.isfinite(self.t_end_s) and self.t_end_s > 0):
+            raise StudyError(f"t_end_s: expected a duration > 0 s, got {self.t_end_s!r}")
+        if not self.points:
+            raise StudyError("points: expected at least one derived operating point, got none")
+
+    @classmethod
+    def quick(cls) -> OperatingPointsConfig:
+        """The small version the tests run: one outage, two states, no agents."""
+        return cls(points=(OperatingPoint(outages=((14, 15),)),), n_states=2,
+                   include_agent=False)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class _Task:
+    """One operating point, every controller (picklable)."""
+
+    case_name: str
+    point: OperatingPoint
+    controllers: tuple[tuple[str, Controller | None], ...]
+    n_states: int
+    t_end_s: float
+    seed: int
+
+
+def _run_point(task: _Task) -> list[dict[str, Any]]:
+    """Mean ``P_bar`` of every controller from the ringdowns of one point."""
+    from toolbox.closedloop import EvaluationConfig
+
+    with one_blas_thread():
+        case = derive_case(load_case(task.case_name), task.point)
+        model = build_model(case, pss=tuned_pss(task.case_name))
+        lin = linearize(model, relative_angles=True)
+        open_stable = bool(np.linalg.eigvals(lin.A).real.max() < 1e-6)
+        states = ringdown_states(lin, count=task.n_states, seed=task.seed)
+        cfg = EvaluationConfig(t_end_s=task.t_end_s)
+        rows = []
+        for label, controller in task.controllers:
+            runs = [evaluate_linear(lin, x, controller, config=cfg).metrics for x in states]
+            rows.append({
+                "point": task.point.name, "controller": label,
+                "p_bar_mean": float(np.mean([m.cumulative_p for m in runs])),
+                "diverged_runs": int(sum(m.diverged for m in runs)),
+                "pss_only_stable": open_stable,
+            })  # fmt: skip
+    return rows
+
+
+def _runs_frame(rows: list[dict[str, Any]]) -> pd.DataFrame:
+    runs = pd.DataFrame(rows)
+    base = runs[runs["controller"] == BASELINE].set_index("point")["p_bar_mean"]
+    runs["ratio_to_pss_only"] = runs["p_bar_mean"] / runs["point"].map(base)
+    runs["stable"] = (runs["diverged_runs"] == 0) & (runs["ratio_to_pss_only"] < UNSTABLE_RATIO)
+    cols = ["point", "controller", "p_bar_mean", "ratio_to_pss_only", "stable", "diverged_runs",
+            "pss_only_stable"]  # fmt: skip
+    return runs[cols]
+
+
+def _summary_frame(runs: pd.DataFrame) -> pd.DataFrame:
+    ok = runs[runs["pss_only_stable"]]
+    rows = []
+    for name, group in ok.groupby("controller", sort=False):
+        stable = group[group["stable"]]
+        rows.append({
+            "controller": name, "points": len(group), "stable_points": len(stable),
+            "mean_ratio_where_stable": float(stable["ratio_to_pss_only"].mean())
+            if len(stable) else np.nan,
+            "worst_ratio_where_stable": float(stable["ratio_to_pss_only"].max())
+            if len(stable) else np.nan,
+            "unstable_at": ", ".join(group.loc[~group["stable"], "point"]),
+        })  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def _text(summary: pd.DataFrame, labels: list[str]) -> str:
+    everywhere = summary[summary["stable_points"] == summary["points"]]
+    wide = everywhere[everywhere["controller"] != BASELINE]
+    best = wide.sort_values("mean_ratio_where_stable").head(1)
+    parts = [
+        f"Every controller, designed or trained at the nominal point, on {len(labels) - 1} "
+        f"derived operating points ({', '.join(labels[1:])}; the local PSS as tuned at nominal) "
+        "from each point's own inter-area ringdowns, against PSS only at the same point."
+    ]
+    for r in summary.to_dict("records"):
+        if r["controller"] == BASELINE:
+            continue
+        where = f"; unstable at {r['unstable_at']}" if r["unstable_at"] else ""
+        parts.append(
+            f"{r['controller']}: stable at {r['stable_points']} of {r['points']}, mean P̄ ratio "
+            f"{r['mean_ratio_where_stable']:.3f} where stable{where}."
+        )
+    if len(best):
+        b = best.iloc[0]
+        parts.append(
+            f"Stable everywhere with the lowest mean ratio: {b['controller']} "
+            f"({b['mean_ratio_where_stable']:.3f})."
+        )
+    return " ".join(parts)
+
+
+def run(context: StudyContext, config: OperatingPointsConfig | None = None) -> StudyResult:
+    """Run the study (module docstring)."""
+    start = time.perf_counter()
+    cfg = config or (OperatingPointsConfig.quick() if context.quick else OperatingPointsConfig())
+    suite = controller_suite(quick=context.quick, agent=context.agent_path()
+                             if cfg.include_agent else None, case_name=cfg.case_name,
+                             include_agent=cfg.include_agent)  # fmt: skip
+    controllers = tuple((e.name, e.controller) for e in suite if e.kind != "state")
+    points = (OperatingPoint(), *cfg.points)
+    tasks = [_Task(cfg.case_name, p, controllers, cfg.n_states, cfg.t_end_s, context.seed)
+             for p in points]  # fmt: skip
+    rows = [r for chunk in parallel_map(_run_point, tasks, executor=context.executor)
+            for r in chunk]  # fmt: skip
+    runs = _runs_frame(rows)
+    summary = _summary_frame(runs)
+    labels = [p.name for p in points]
+    return StudyResult(
+        name=NAME,
+        title=TITLE,
+        summary=_text(summary, labels),
+        verdict="n/a",
+        tables={"operating_points_runs": runs, "operating_points_summary": summary},
+        numbers={"points": labels, "n_states": cfg.n_states,
+                 "summary": summary.to_dict(orient="records")},  # fmt: skip
+        wall_s=time.perf_counter() - start,
+    )
