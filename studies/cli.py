@@ -339,6 +339,8 @@ def _channel_design(args: argparse.Namespace, lin: LinearModel) -> int:
     d = design_channel_h2(lin, channel, actuated=_actuated_option(args.actuated), rho=args.rho,
                           min_gain_margin=args.min_gain_margin, design_delay_s=delay)  # fmt: skip
     record = {"case": args.case, "pss": args.pss, "controller": "h2-channel", **d.to_record()}
+    if args.check_points:
+        record["operating_points"] = _check_points(d.controller)
     out = save_static_gain(d.gain, args.out, measurement_names=d.measurement_names,
                            record=record, channel=channel.to_record())  # fmt: skip
     gm = d.gain_margin
@@ -387,6 +389,8 @@ def _cmd_design(args: argparse.Namespace) -> int:
         gm, tau = gain_margin(lin, gain), lti_delay_margin(lin, gain)
         record.update({"gain_margin": [gm.lower, gm.upper], "delay_margin_s": tau})
         margins = f", gain margin {gm.lower:.3g}-{gm.upper:.3g}, delay margin {tau:.3f} s"
+    if args.check_points and args.feedback == "pmu":
+        record["operating_points"] = _check_points(gain)
     out = save_static_gain(gain, args.out, measurement_names=names, record=record)
     print(
         f"wrote {out}: {name}, {args.feedback} feedback on {list(problem.actuated)}, K "
@@ -395,6 +399,18 @@ def _cmd_design(args: argparse.Namespace) -> int:
         f"{spectrum.least_damped_zeta:.4f}, max Re {spectrum.max_real:.4f}{margins}"
     )
     return 0
+
+
+def _check_points(controller: Controller) -> list[dict[str, object]]:
+    """``--check-points``: the closed loop at the default derived operating points (printed,
+    and returned for the gain file's record)."""
+    from studies.operating_points import stability_over_points
+
+    table = stability_over_points(controller)
+    bad = table.loc[~table["stable"], "point"].tolist()
+    print(f"stable at {int(table['stable'].sum())} of {len(table)} derived operating points"
+          + (f" (unstable at {', '.join(bad)})" if bad else ""))  # fmt: skip
+    return [{str(k): v for k, v in row.items()} for row in table.to_dict(orient="records")]
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
@@ -539,6 +555,11 @@ def _parser() -> tuple[argparse.ArgumentParser, dict[str, _Handler]]:
     p.add_argument(
         "--design-delay-ms", type=float, default=None,
         help="--channel: design for this delay (ms, a Pade model on the inputs)",
+    )  # fmt: skip
+    p.add_argument(
+        "--check-points", action="store_true",
+        help="also check the closed loop at the default derived operating points (N-1 outages "
+        "14-15, 17-18, 16-17, 21-22, 4-14, loads 0.95 and 1.05) and record it",
     )  # fmt: skip
     p.add_argument("--out", required=True, help="output gain file (.npz)")
     handlers["design"] = _cmd_design

@@ -13,8 +13,12 @@ all held out for it; the list is in the table and in ``numbers.json``.
 Tables:
 
 - ``operating_points_runs``: one row per point and controller: mean ``P_bar`` over the
-  ringdowns, its ratio to PSS only at the point, how many runs left the angle limit, and
-  whether PSS only's open loop is stable there;
+  ringdowns, its ratio to PSS only at the point, how many runs left the angle limit or grew
+  (mean ``P`` of the last second not below that of the first: :data:`DECAY_WINDOW`), for an
+  LTI controller (static gains, the WADC channel) the largest real part of its closed-loop
+  spectrum at the point, and whether PSS only's open loop is stable there; "stable" means no
+  run diverged or grew and the spectrum, where there is one, is in the left half plane (a slow
+  unstable mode that the ringdowns hardly excite in 10 s shows only there);
 - ``operating_points_summary``: one row per controller over the points where PSS only is
   stable: on how many it stays stable, the mean ratio over those, the worst ratio.
 
@@ -35,21 +39,24 @@ from studies.suite import controller_suite
 from toolbox.case import load_case
 from toolbox.closedloop import evaluate_linear, ringdown_states
 from toolbox.controllers import Controller
+from toolbox.dynamic import controller_matrices, lti_spectrum
 from toolbox.dynamics import build_model
-from toolbox.linearize import linearize
+from toolbox.linearize import LinearModel, linearize
 from toolbox.operating_point import OperatingPoint, derive_case
 from toolbox.pss import tuned_pss
 
-__all__ = ["NAME", "TITLE", "OperatingPointsConfig", "run"]
+__all__ = ["NAME", "TITLE", "OperatingPointsConfig", "point_model", "run",
+           "stability_over_points"]
 
 NAME = "operating-points"
 TITLE = "Every controller on operating points it was not designed for (N-1 outages, load)"
 
 #: The controller without wide-area control.
 BASELINE = "PSS only"
-#: A mean ``P_bar`` this many times PSS only's, or a run that leaves the angle limit, counts as
-#: unstable at the point (a stable loop stays within a few times PSS only's).
-UNSTABLE_RATIO = 20.0
+#: Samples (0.02 s) of the first and the last second of a run whose mean ``P`` is compared: a
+#: run whose swing is larger at the end than at the start is growing (an unstable loop not yet
+#: at the angle limit), and the controller counts as unstable at that point.
+DECAY_WINDOW = 50
 #: The default points: outages the ops survey found to stress the nominal H2 gain (16-17,
 #: 21-22) or not (14-15, 17-18, 4-14), and loads 5 % either side (docs/operating_points.md).
 DEFAULT_POINTS: tuple[OperatingPoint, ...] = (
@@ -114,24 +121,58 @@ class _Task:
     seed: int
 
 
+def point_model(case_name: str, point: OperatingPoint) -> LinearModel:
+    """The relative-angle linear model of ``point`` of ``case_name``, with the PSS as tuned at
+    the nominal point (what every controller of the suite sees there)."""
+    case = derive_case(load_case(case_name), point)
+    return linearize(build_model(case, pss=tuned_pss(case_name)), relative_angles=True)
+
+
+def stability_over_points(
+    controller: Any, *, case_name: str = "new-england",
+    points: tuple[OperatingPoint, ...] = DEFAULT_POINTS,
+) -> pd.DataFrame:  # fmt: skip
+    """Whether an LTI controller (static gain, :class:`~toolbox.dynamic.LtiController`, a
+    channel's controller) keeps each point's closed loop stable: one row per point with
+    ``max_real_per_s`` of the closed loop (structural zeros left out,
+    :func:`toolbox.dynamic.lti_spectrum`), ``stable``, and whether PSS only is stable there."""
+    rows = []
+    for point in points:
+        lin = point_model(case_name, point)
+        spectrum = lti_spectrum(lin, controller)
+        rows.append({
+            "point": point.name, "max_real_per_s": float(spectrum.max_real),
+            "stable": bool(spectrum.max_real < 0.0),
+            "pss_only_stable": bool(np.linalg.eigvals(lin.A).real.max() < 1e-6),
+        })  # fmt: skip
+    return pd.DataFrame(rows)
+
+
 def _run_point(task: _Task) -> list[dict[str, Any]]:
     """Mean ``P_bar`` of every controller from the ringdowns of one point."""
     from toolbox.closedloop import EvaluationConfig
 
     with one_blas_thread():
-        case = derive_case(load_case(task.case_name), task.point)
-        model = build_model(case, pss=tuned_pss(task.case_name))
-        lin = linearize(model, relative_angles=True)
+        lin = point_model(task.case_name, task.point)
         open_stable = bool(np.linalg.eigvals(lin.A).real.max() < 1e-6)
         states = ringdown_states(lin, count=task.n_states, seed=task.seed)
         cfg = EvaluationConfig(t_end_s=task.t_end_s)
         rows = []
         for label, controller in task.controllers:
-            runs = [evaluate_linear(lin, x, controller, config=cfg).metrics for x in states]
+            runs = [evaluate_linear(lin, x, controller, config=cfg) for x in states]
+            # an LTI controller's closed loop is judged by its spectrum too: a slow unstable
+            # mode that the inter-area ringdowns hardly excite does not show in 10 s
+            lti = controller is not None and controller_matrices(controller) is not None
+            max_real = float(lti_spectrum(lin, controller).max_real) if lti else np.nan
+            growth = [float(r.p_index[-DECAY_WINDOW:].mean() / r.p_index[:DECAY_WINDOW].mean())
+                      for r in runs]  # fmt: skip
             rows.append({
                 "point": task.point.name, "controller": label,
-                "p_bar_mean": float(np.mean([m.cumulative_p for m in runs])),
-                "diverged_runs": int(sum(m.diverged for m in runs)),
+                "p_bar_mean": float(np.mean([r.metrics.cumulative_p for r in runs])),
+                "diverged_runs": int(sum(r.metrics.diverged for r in runs)),
+                "growing_runs": int(sum(not (g < 1.0) for g in growth)),
+                "worst_final_to_initial_p": float(np.max(growth)),
+                "max_real_per_s": max_real,
                 "pss_only_stable": open_stable,
             })  # fmt: skip
     return rows
@@ -141,8 +182,10 @@ def _runs_frame(rows: list[dict[str, Any]]) -> pd.DataFrame:
     runs = pd.DataFrame(rows)
     base = runs[runs["controller"] == BASELINE].set_index("point")["p_bar_mean"]
     runs["ratio_to_pss_only"] = runs["p_bar_mean"] / runs["point"].map(base)
-    runs["stable"] = (runs["diverged_runs"] == 0) & (runs["ratio_to_pss_only"] < UNSTABLE_RATIO)
+    spectral_ok = ~(runs["max_real_per_s"] >= 0.0)  # NaN (not LTI): judged by the runs alone
+    runs["stable"] = (runs["diverged_runs"] == 0) & (runs["growing_runs"] == 0) & spectral_ok
     cols = ["point", "controller", "p_bar_mean", "ratio_to_pss_only", "stable", "diverged_runs",
+            "growing_runs", "worst_final_to_initial_p", "max_real_per_s",
             "pss_only_stable"]  # fmt: skip
     return runs[cols]
 

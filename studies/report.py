@@ -76,13 +76,13 @@ def render_index(
 ) -> str:
     """The Markdown of ``index.md``."""
     kind = "quick (test-size) report" if quick else "full report"
-    from drl.policy import SHIPPED_AGENT
+    from drl.policy import SHIPPED_AGENT, SHIPPED_SCHEDULER
 
     shown = (
         f"the shipped DDPG agent `drl/agents/{SHIPPED_AGENT.name}`"
         if Path(agent).resolve() == SHIPPED_AGENT.resolve()
         else f"the DDPG agent `{os.fspath(agent)}`"
-    )
+    ) + f" and the gain scheduler `drl/agents/{SHIPPED_SCHEDULER.name}`"
     lines = [
         "# Wide-area damping of inter-area oscillations: the comparison report",
         "",

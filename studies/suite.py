@@ -20,7 +20,7 @@ name                      kind        design
                                       within ``max_loss_pct`` of the PMU optimum
 ``J(K) oracle``           ``static``  :func:`baselines.oracle.oracle_design` (balanced J)
 ``H2 WADC channel``       ``dynamic`` H2 on the channel-augmented plant (:data:`SUITE_CHANNEL`:
-                                      speed differences, 3 s washout, 0.1 pu limit, rho 64)
+                                      speed differences, 3 s washout, 0.1 pu limit, rho 128)
 ``DDPG``                  ``agent``   the trained actor, ``K(t) = mu(y(t))``
 ``DDPG + SCS``            ``agent``   the same inside the SCS, eq. (22), threshold ``r_hat``
 ``DDPG scheduler``        ``agent``   the ``scheduler``-preset agent: multipliers of the H2
@@ -171,7 +171,8 @@ def _cache_file(case_name: str, actuated: tuple[int, ...], quick: bool, loss: fl
     h = hashlib.sha256()
     for arr in (lin.A, lin.B_vref, lin.B_pm, lin.C):
         h.update(np.ascontiguousarray(arr).tobytes())
-    h.update(repr((_CACHE_VERSION, case_name, actuated, quick, loss)).encode())
+    h.update(repr((_CACHE_VERSION, case_name, actuated, quick, loss, SUITE_CHANNEL,
+                   SUITE_CHANNEL_RHO)).encode())
     return _DESIGN_CACHE[-1] / f"designs-{h.hexdigest()[:16]}.npz"
 
 
@@ -185,11 +186,14 @@ _DESIGNS: tuple[tuple[str, ControllerKind], ...] = (
 )
 #: The WADC channel of the suite's dynamic design (issue 12): inter-area speed differences
 #: ``omega_i - omega_10``, a 3 s washout on each, the output limited to 0.1 pu, and the H2 gain
-#: designed on the plant with the washout states at ``rho = 64``, which gives it a gain
-#: margin of 5.1 and a delay margin beyond 2 s (``iao design --controller lqr --channel
-#: speed-differences --washout 3 --u-max 0.1 --rho 64``; docs/api.md §16).
+#: designed on the plant with the washout states at ``rho = 128``, which gives it a gain
+#: margin of 9.6 and a delay margin beyond 2 s (``iao design --controller lqr --channel
+#: speed-differences --washout 3 --u-max 0.1 --rho 128``; docs/api.md §16). At ``rho = 64``
+#: (margin 5.1) it damps more (0.879 x PSS only on 6 ringdowns against 0.928 x) but loses
+#: synchronism in 2 of the 58 family faults PSS only survives (bus 1 on 1-2 at 9.9 s, bus 16 on
+#: 16-17 at 3.4 s); at 128 it rides through all 58.
 SUITE_CHANNEL = WadcChannel(measurement="speed-differences", washout_s=3.0, u_max_pu=0.1)
-SUITE_CHANNEL_RHO = 64.0
+SUITE_CHANNEL_RHO = 128.0
 
 
 def _entries_from_arrays(data: dict[str, NDArray[Any]]) -> tuple[SuiteEntry, ...]:

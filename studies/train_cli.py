@@ -1,10 +1,11 @@
 """``iao train``: train the DDPG agent with a preset, a seed and an output folder.
 
-``iao train --preset quick|paper --seed S --out DIR [--resume]`` runs :func:`drl.train.train`
-with a tqdm progress bar (episodes, the 20-episode average return, unstable episodes) and
-prints where the learning curve and the checkpoint are. ``--resume`` continues the run in
-``DIR`` from its last checkpoint. :func:`add_train_parser` adds the subcommand to the ``iao``
-parser; errors of the user's input are one line on stderr with exit status 2.
+``iao train --preset quick|paper|p-index|scheduler --seed S --out DIR [--resume]`` runs
+:func:`drl.train.train` with a tqdm progress bar (episodes, the 20-episode average return,
+unstable episodes) and prints where the learning curve and the checkpoint are. ``--resume``
+continues the run in ``DIR`` from its last checkpoint. :func:`add_train_parser` adds the
+subcommand to the ``iao`` parser; errors of the user's input are one line on stderr with exit
+status 2.
 """
 
 from __future__ import annotations
@@ -73,7 +74,8 @@ def add_train_parser(subparsers: Any, handlers: dict[str, _Handler]) -> argparse
     )
     p.add_argument("--preset", choices=sorted(PRESETS), default="quick",
                    help="quick: 20 short episodes; paper: 5000 x 500 steps (§V); "
-                        "p-index: the paper's with the reward -P(t)")  # fmt: skip
+                        "p-index: the paper's with the reward -P(t); scheduler: the gain "
+                        "scheduler a user deploys (docs/scheduler.md)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="the run's one seed")
     p.add_argument("--out", required=True, help="output folder of the run")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")

@@ -123,3 +123,23 @@ def test_design_on_a_channel_then_simulate(
     code, _, err = _run(capsys, "design", "--controller", "oracle", "--channel", "angles",
                         "--out", str(tmp_path / "x.npz"))  # fmt: skip
     assert code == 2 and "--channel: channel designs are the H2 PMU optimum" in err
+
+
+def test_design_check_points_records_stability_over_operating_points(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "sd.npz"
+    code, text, _ = _run(capsys, "design", "--controller", "lqr", "--channel", "speed-differences",
+                         "--washout", "3", "--u-max", "0.1", "--rho", "128", "--check-points",
+                         "--out", str(out))  # fmt: skip
+    assert code == 0 and "stable at 7 of 7 derived operating points" in text
+    points = _record(out)["operating_points"]
+    assert [p["point"] for p in points] == [  # type: ignore[index]
+        "out14-15", "out17-18", "out16-17", "out21-22", "out4-14", "load0p95", "load1p05"]
+    assert all(p["stable"] and p["max_real_per_s"] < 0 for p in points)  # type: ignore[index]
+    # the nominal H2 PMU gain is unstable with 16-17 or 21-22 out and at load 0.95 (a slow
+    # real mode, docs/operating_points.md)
+    h2 = tmp_path / "h2.npz"
+    code, text, _ = _run(capsys, "design", "--controller", "lqr", "--check-points",
+                         "--out", str(h2))  # fmt: skip
+    assert code == 0 and "stable at 4 of 7" in text and "out16-17, out21-22, load0p95" in text
