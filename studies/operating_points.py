@@ -14,9 +14,10 @@ Tables:
 
 - ``operating_points_runs``: one row per point and controller: mean ``P_bar`` over the
   ringdowns, its ratio to PSS only at the point, how many runs left the angle limit or grew
-  (mean ``P`` of the last second not below that of the first: :data:`DECAY_WINDOW`), for an
-  LTI controller (static gains, the WADC channel) the largest real part of its closed-loop
-  spectrum at the point, and whether PSS only's open loop is stable there; "stable" means no
+  (mean ``P`` of the last second not below that of the first: :data:`DECAY_WINDOW`), the
+  largest real part of the closed-loop spectrum at the point (an LTI controller's own; for a
+  gain-scheduling agent, over the gains it picks at the ringdowns' first instants, frozen), and
+  whether PSS only's open loop is stable there; "stable" means no
   run diverged or grew and the spectrum, where there is one, is in the left half plane (a slow
   unstable mode that the ringdowns hardly excite in 10 s shows only there);
 - ``operating_points_summary``: one row per controller over the points where PSS only is
@@ -38,7 +39,7 @@ from studies.common import StudyContext, StudyError, StudyResult, one_blas_threa
 from studies.suite import controller_suite
 from toolbox.case import load_case
 from toolbox.closedloop import evaluate_linear, ringdown_states
-from toolbox.controllers import Controller
+from toolbox.controllers import Controller, StaticGain
 from toolbox.dynamic import controller_matrices, lti_spectrum
 from toolbox.dynamics import build_model
 from toolbox.linearize import LinearModel, linearize
@@ -148,6 +149,23 @@ def stability_over_points(
     return pd.DataFrame(rows)
 
 
+def _frozen_max_real(lin: LinearModel, controller: Controller | None, states: Any) -> float:
+    """The largest real part of the closed loop at the point: of the controller itself when it
+    is LTI, of the gains a gain-scheduling policy picks at the ringdowns' first instants (frozen
+    there) when it is one; NaN for PSS only and for anything else."""
+    if controller is None:
+        return float("nan")
+    if controller_matrices(controller) is not None:
+        return float(lti_spectrum(lin, controller).max_real)
+    inner = getattr(controller, "inner", controller)  # an SCS: the policy it switches on
+    policy = getattr(inner, "policy", None)
+    if policy is None:
+        return float("nan")
+    gains = np.asarray(policy(np.asarray(states) @ lin.C.T))
+    acts = tuple(inner.actuated)
+    return float(max(lti_spectrum(lin, StaticGain(k, actuated=acts)).max_real for k in gains))
+
+
 def _run_point(task: _Task) -> list[dict[str, Any]]:
     """Mean ``P_bar`` of every controller from the ringdowns of one point."""
     from toolbox.closedloop import EvaluationConfig
@@ -162,8 +180,7 @@ def _run_point(task: _Task) -> list[dict[str, Any]]:
             runs = [evaluate_linear(lin, x, controller, config=cfg) for x in states]
             # an LTI controller's closed loop is judged by its spectrum too: a slow unstable
             # mode that the inter-area ringdowns hardly excite does not show in 10 s
-            lti = controller is not None and controller_matrices(controller) is not None
-            max_real = float(lti_spectrum(lin, controller).max_real) if lti else np.nan
+            max_real = _frozen_max_real(lin, controller, states)
             growth = [float(r.p_index[-DECAY_WINDOW:].mean() / r.p_index[:DECAY_WINDOW].mean())
                       for r in runs]  # fmt: skip
             rows.append({
