@@ -39,10 +39,11 @@ from studies.common import StudyContext, StudyError, StudyResult, one_blas_threa
 from studies.suite import controller_suite
 from toolbox.case import load_case
 from toolbox.closedloop import evaluate_linear, ringdown_states
-from toolbox.controllers import Controller, StaticGain
+from toolbox.controllers import Controller, StaticGain, SwitchingControl
 from toolbox.dynamic import controller_matrices, lti_spectrum
 from toolbox.dynamics import build_model
 from toolbox.linearize import LinearModel, linearize
+from toolbox.metrics import p_index
 from toolbox.operating_point import OperatingPoint, derive_case
 from toolbox.pss import tuned_pss
 
@@ -157,11 +158,16 @@ def _frozen_max_real(lin: LinearModel, controller: Controller | None, states: An
         return float("nan")
     if controller_matrices(controller) is not None:
         return float(lti_spectrum(lin, controller).max_real)
-    inner = getattr(controller, "inner", controller)  # an SCS: the policy it switches on
+    y0 = np.asarray(states) @ lin.C.T
+    inner: Any = controller
+    if isinstance(controller, SwitchingControl):  # only where the SCS switches the policy on
+        n_mac = len(lin.machine_numbers)
+        y0 = y0[p_index(y0, n_mac=n_mac, weights=controller.weights) > controller.threshold]
+        inner = controller.inner
     policy = getattr(inner, "policy", None)
-    if policy is None:
+    if policy is None or not len(y0):
         return float("nan")
-    gains = np.asarray(policy(np.asarray(states) @ lin.C.T))
+    gains = np.asarray(policy(y0))
     acts = tuple(inner.actuated)
     return float(max(lti_spectrum(lin, StaticGain(k, actuated=acts)).max_real for k in gains))
 
