@@ -72,6 +72,22 @@ def bench_ours(rounds: int) -> dict[str, float]:
             "steps_per_s": result.env_steps / wall}  # fmt: skip
 
 
+def bench_scheduler(rounds: int) -> dict[str, float]:
+    """The ``scheduler`` preset cut to ``rounds`` rounds, and its whole run projected from the
+    measured rate of decisions (every round has the same 25 x 20 decisions: none ends early)."""
+    cfg = preset("scheduler")
+    cfg = replace(cfg, episodes=rounds * cfg.num_envs, checkpoint_every=rounds * cfg.num_envs)
+    build_system(cfg.env)
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        result = train(cfg, out)
+        wall = time.perf_counter() - start
+    full = preset("scheduler")
+    per_round = wall / rounds
+    return {"decisions": result.env_steps, "wall_s": wall,
+            "projected_s": per_round * full.episodes / full.num_envs}  # fmt: skip
+
+
 def bench_sb3(steps: int) -> dict[str, float] | None:
     """Stable-Baselines3's DDPG with the same sizes on the same environment."""
     try:
@@ -123,6 +139,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=3, help="rounds of 25 episodes (ours)")
     parser.add_argument("--sb3-steps", type=int, default=2000, help="timed SB3 steps")
+    parser.add_argument("--scheduler-rounds", type=int, default=8,
+                        help="rounds of the scheduler preset to time (0: skip)")
     parser.add_argument("--json", default=None, help="write the numbers here")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -151,6 +169,13 @@ def main() -> None:
     report["paper_preset_estimate_s"] = estimate
     print(f"paper preset (2.5 M steps at our rate): {estimate:.0f} s = {estimate / 60:.1f} min "
           f"(goal < 10 min)")  # fmt: skip
+    if args.scheduler_rounds:
+        sched = bench_scheduler(args.scheduler_rounds)
+        report["scheduler"] = sched
+        print(f"scheduler preset: {sched['decisions']:.0f} decisions in {sched['wall_s']:.1f} s; "
+              f"the 2000 episodes projected {sched['projected_s']:.0f} s = "
+              f"{sched['projected_s'] / 60:.1f} min, {sched['projected_s'] / 600:.2f} of the "
+              f"10 min goal")  # fmt: skip
     if args.json:
         atomic_write_text(args.json, json.dumps(report, indent=2))
 

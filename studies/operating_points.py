@@ -153,7 +153,8 @@ def stability_over_points(
 def _frozen_max_real(lin: LinearModel, controller: Controller | None, states: Any) -> float:
     """The largest real part of the closed loop at the point: of the controller itself when it
     is LTI, of the gains a gain-scheduling policy picks at the ringdowns' first instants (frozen
-    there) when it is one; NaN for PSS only and for anything else."""
+    there) when it is one, inside an SCS only from the states where it switches on; NaN for
+    PSS only and for anything else."""
     if controller is None:
         return float("nan")
     if controller_matrices(controller) is not None:
