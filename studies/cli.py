@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from numpy.typing import NDArray
 
 from baselines.lqr import DesignConfig, H2Problem, design_plant, h2_problem, lqr_design
 from baselines.oracle import oracle_design
@@ -61,6 +62,9 @@ from toolbox.scenario import Scenario, load_scenario
 __all__ = ["main"]
 
 _Handler = Callable[[argparse.Namespace], int]
+
+
+FloatArray = NDArray[np.float64]
 
 
 def _write_table(frame: pd.DataFrame, fmt: str) -> None:
@@ -197,22 +201,39 @@ def _controller_option(value: str, scs: float | None) -> Controller | None:
     return SwitchingControl(ctl, threshold=scs) if scs is not None else ctl
 
 
+def _evaluation_config(args: argparse.Namespace) -> EvaluationConfig:
+    """The evaluation settings of ``--t-end``, ``--delay-ms``, ``--noise-seed``, ``--reference``."""
+    noise = MechanicalNoise(0.01, seed=args.noise_seed) if args.noise_seed is not None else None
+    return EvaluationConfig(t_end_s=args.t_end, delay_s=args.delay_ms / 1000.0, noise=noise,
+                            reference=args.reference)  # fmt: skip
+
+
+def _ringdown(
+    args: argparse.Namespace,
+    model: PowerSystemModel,
+    lin: LinearModel,
+    x_rel: FloatArray,
+    controller: Controller | None,
+    cfg: EvaluationConfig,
+) -> ClosedLoopResult:
+    """One ringdown from ``x_rel`` on the plant of ``--plant``."""
+    if args.plant == "linear":
+        return evaluate_linear(lin, x_rel, controller, config=cfg)
+    steady = Scenario(RINGDOWN, (), args.t_end)
+    return evaluate_nonlinear(model, steady, controller, config=cfg,
+                              x_init=full_state(model, lin, x_rel))  # fmt: skip
+
+
 def _run_one(
     args: argparse.Namespace,
     model: PowerSystemModel,
     lin: LinearModel,
     controller: Controller | None,
 ) -> ClosedLoopResult:
-    noise = MechanicalNoise(0.01, seed=args.noise_seed) if args.noise_seed is not None else None
-    cfg = EvaluationConfig(t_end_s=args.t_end, delay_s=args.delay_ms / 1000.0, noise=noise,
-                           reference=args.reference)  # fmt: skip
+    cfg = _evaluation_config(args)
     if args.scenario == RINGDOWN:
         x_rel = ringdown_states(lin, count=1, seed=args.ic_seed)[0]
-        if args.plant == "linear":
-            return evaluate_linear(lin, x_rel, controller, config=cfg)
-        steady = Scenario(RINGDOWN, (), args.t_end)
-        return evaluate_nonlinear(model, steady, controller, config=cfg,
-                                  x_init=full_state(model, lin, x_rel))  # fmt: skip
+        return _ringdown(args, model, lin, x_rel, controller, cfg)
     if args.plant == "linear":
         raise ValueError(
             f"--scenario {args.scenario}: switching scenarios need --plant nonlinear "
@@ -264,20 +285,14 @@ def _evaluate_ringdowns(
         raise ValueError(
             f"--ringdowns: runs the {RINGDOWN} scenario, got --scenario {args.scenario}"
         )
-    noise = MechanicalNoise(0.01, seed=args.noise_seed) if args.noise_seed is not None else None
-    cfg = EvaluationConfig(t_end_s=args.t_end, delay_s=args.delay_ms / 1000.0, noise=noise)
+    cfg = _evaluation_config(args)
     states = ringdown_states(lin, count=args.ringdowns, seed=args.ic_seed)
     frames = []
     for spec in args.controllers.split(","):
         controller = _controller_option(spec.strip(), args.scs)
         runs: dict[str, ClosedLoopMetrics] = {}
         for i, x_rel in enumerate(states):
-            if args.plant == "linear":
-                result = evaluate_linear(lin, x_rel, controller, config=cfg)
-            else:
-                steady = Scenario(RINGDOWN, (), args.t_end)
-                result = evaluate_nonlinear(model, steady, controller, config=cfg,
-                                            x_init=full_state(model, lin, x_rel))  # fmt: skip
+            result = _ringdown(args, model, lin, x_rel, controller, cfg)
             runs[str(i)] = result.metrics
         per_run = ClosedLoopMetrics.frame(runs).drop(columns="controller")
         numeric = per_run.select_dtypes("number").drop(columns="diverged", errors="ignore")

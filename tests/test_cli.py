@@ -168,3 +168,30 @@ def test_evaluate_table_and_errors(tmp_path: Path, capsys: pytest.CaptureFixture
     code, _, err = _run(capsys, "simulate", "--delay-ms", "-5", "--controller", k,
                         "--out", str(tmp_path / "x.npz"))  # fmt: skip
     assert code == 2 and "delay_s: expected a finite value >= 0" in err
+
+
+def test_evaluate_ringdowns_mean_and_std(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    k = str(_gain_file(tmp_path))
+    code, out, _ = _run(capsys, "evaluate", "--controllers", f"none,{k}", "--ringdowns", "3",
+                        "--format", "csv")  # fmt: skip
+    assert code == 0
+    frame = pd.read_csv(io.StringIO(out))
+    assert frame["runs"].tolist() == [3, 3] and frame["diverged"].tolist() == [0, 0]
+    assert frame["cumulative_p_mean"].iloc[1] < frame["cumulative_p_mean"].iloc[0]
+    assert (frame["cumulative_p_std"] > 0).all()
+    # the mean over N states equals N single runs with those states
+    single = []
+    from studies.suite import plant
+    from toolbox.closedloop import evaluate_linear, ringdown_states
+
+    lin = plant().lin
+    for x in ringdown_states(lin, count=3, seed=0):
+        single.append(evaluate_linear(lin, x).metrics.cumulative_p)
+    assert frame["cumulative_p_mean"].iloc[0] == pytest.approx(np.mean(single), rel=1e-12)
+    code, _, err = _run(capsys, "evaluate", "--ringdowns", "0")
+    assert code == 2 and "--ringdowns: expected a count >= 1, got 0" in err
+    code, _, err = _run(capsys, "evaluate", "--ringdowns", "2", "--plant", "nonlinear",
+                        "--scenario", "paper-fault")  # fmt: skip
+    assert code == 2 and "--ringdowns: runs the iao-ringdown scenario" in err
