@@ -138,7 +138,11 @@ class HeldPolicyGain:
             )
         fresh = self._gain is None or self._gain.shape[:-2] != yy.shape[:-1]
         if fresh or self._calls % self.hold_steps == 0:
-            self._gain, self._calls = np.asarray(self.policy(yy), dtype=np.float64), 0
+            # a decision: the policy's gain law, with its checks of the gain's shape and values
+            live = PolicyGain(self.policy, self.actuated, self.n_measurements, self.name)
+            act = live(t_s, yy)
+            self._gain, self._calls = act.gain, 1
+            return act
         self._calls += 1
         k = self._gain
         assert k is not None

@@ -38,7 +38,7 @@ import pandas as pd
 from studies.common import StudyContext, StudyError, StudyResult, one_blas_thread, parallel_map
 from studies.suite import controller_suite
 from toolbox.case import load_case
-from toolbox.closedloop import evaluate_linear, ringdown_states
+from toolbox.closedloop import EvaluationConfig, evaluate_linear, ringdown_states
 from toolbox.controllers import Controller, StaticGain, SwitchingControl
 from toolbox.dynamic import controller_matrices, lti_spectrum
 from toolbox.dynamics import build_model
@@ -175,8 +175,6 @@ def _frozen_max_real(lin: LinearModel, controller: Controller | None, states: An
 
 def _run_point(task: _Task) -> list[dict[str, Any]]:
     """Mean ``P_bar`` of every controller from the ringdowns of one point."""
-    from toolbox.closedloop import EvaluationConfig
-
     with one_blas_thread():
         lin = point_model(task.case_name, task.point)
         open_stable = bool(np.linalg.eigvals(lin.A).real.max() < 1e-6)

@@ -142,6 +142,14 @@ def test_held_policy_gain_holds_the_gain_and_resets() -> None:
     np.testing.assert_allclose(held(0.0, y).u_pu, -4.0 * 19 * np.ones(4))
     with pytest.raises(ControllerError, match="y: expected 19 measurements"):
         held(0.0, np.ones(18))
+    # a decision checks the policy's gain as PolicyGain does
+    bad = HeldPolicyGain(lambda y: np.full(y.shape[:-1] + (4, 19), np.nan), (4, 5, 6, 7), 19,
+                         hold_steps=3)  # fmt: skip
+    with pytest.raises(ControllerError, match="policy: returned a non-finite gain"):
+        bad(0.0, y)
+    wrong = HeldPolicyGain(lambda y: np.zeros((3, 19)), (4, 5, 6, 7), 19, hold_steps=3)
+    with pytest.raises(ControllerError, match=r"policy: expected a gain of shape \(4, 19\)"):
+        wrong(0.0, y)
 
 
 def test_scheduler_preset_checkpoint_runs_held_and_shielded(tmp_path: Path) -> None:
