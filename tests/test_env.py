@@ -372,6 +372,13 @@ def test_residual_gain_adds_the_paper_map_scaled_by_k_res() -> None:
         ({"safety": "shield", "eigen_source": "exact"}, "safety: the 'shield' needs"),
         ({"residual_scale": 0.0}, "residual_scale: expected a finite number > 0"),
         ({"gain_change_cost": -1.0}, "gain_change_cost: expected a finite number >= 0"),
+        ({"shield_cost": -1.0}, "shield_cost: expected a finite number >= 0"),
+        ({"shield_min_interarea_zeta": -0.1},
+         "shield_min_interarea_zeta: expected a finite number >= 0"),
+        ({"shield_halvings": -1}, "shield_halvings: expected an integer >= 0"),
+        ({"stability_check_every": 0}, "stability_check_every: expected an integer >= 1"),
+        ({"schedule_span": 0.0}, "schedule_span: expected a finite number > 0"),
+        ({"unstable_step_cost": -2.0}, "unstable_step_cost: expected a finite number > 0"),
     ],
 )
 def test_action_config_errors(kwargs: dict[str, object], match: str) -> None:
@@ -389,6 +396,9 @@ def test_base_gain_file_errors(tmp_path) -> None:  # type: ignore[no-untyped-def
     other = save_static_gain(StaticGain(np.zeros((2, 19)), actuated=(1, 2)), tmp_path / "k.npz")
     with pytest.raises(EnvConfigError, match=r"drives generators \(1, 2\)"):
         ActionMap.from_config(EnvConfig(action="residual", base_gain=str(other)), n_mac=10)
+    narrow = save_static_gain(StaticGain(np.zeros((4, 9))), tmp_path / "angles.npz")
+    with pytest.raises(EnvConfigError, match=r"base_gain: expected a gain of shape \(4, 19\)"):
+        ActionMap.from_config(EnvConfig(action="scheduled", base_gain=str(narrow)), n_mac=10)
 
 
 def test_remaining_penalty_is_the_discounted_tail() -> None:
