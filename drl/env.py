@@ -91,10 +91,12 @@ from typing import Any, Literal, NamedTuple
 
 import gymnasium as gym
 import numpy as np
+import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from drl.reward import dmd_eigenvalues, j_value
 from toolbox.case import load_case
+from toolbox.channel import WadcChannel, load_channel
 from toolbox.closedloop import ringdown_states
 from toolbox.controllers import PAPER_ACTUATED, ControllerError, load_static_gain
 from toolbox.dynamics import build_model
@@ -120,6 +122,7 @@ __all__ = [
     "EnvConfigError",
     "EnvSystem",
     "GainScaling",
+    "LoopMatrices",
     "ModeSet",
     "NewEnglandEnv",
     "RewardKind",
@@ -127,6 +130,7 @@ __all__ = [
     "advance",
     "build_system",
     "initial_batch",
+    "load_base",
     "load_base_gain",
     "noise_generator",
     "shield_action",
@@ -283,6 +287,11 @@ class EnvConfig:
         (0.5 s) a change of the gain acts long enough to change ``P`` measurably, which a
         20 ms action does not (closing note of issue 6); the reward is summed over the held
         intervals. ``max_steps`` must be a multiple of it.
+    u_max_pu : float
+        Limit of the wide-area signal, ``u = clip(-K y, -u_max_pu, u_max_pu)`` per actuated
+        exciter (pu of exciter reference; 0: none). The deployed controller applies the same
+        limit (:func:`drl.policy.load_policy`). A base gain on a WADC channel brings the
+        channel's own limit; with both, the smaller one holds.
     """
 
     case: str = "new-england"
@@ -322,6 +331,7 @@ class EnvConfig:
     shield_cost: float = 10.0
     shield_min_interarea_zeta: float = 0.0
     hold_steps: int = 1
+    u_max_pu: float = 0.0
 
     def __post_init__(self) -> None:
         acts = tuple(self.actuated)
@@ -340,8 +350,16 @@ class EnvConfig:
             "unstable_step_cost",
         ):
             _positive(name, getattr(self, name))
-        for name in ("noise_sigma", "alpha", "beta", "stability_tol_per_s", "gain_change_cost",
-                     "shield_cost", "shield_min_interarea_zeta"):
+        for name in (
+            "noise_sigma",
+            "alpha",
+            "beta",
+            "stability_tol_per_s",
+            "gain_change_cost",
+            "shield_cost",
+            "shield_min_interarea_zeta",
+            "u_max_pu",
+        ):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and np.isfinite(value) and value >= 0):
                 raise EnvConfigError(f"{name}: expected a finite number >= 0, got {value!r}")
@@ -505,30 +523,58 @@ class GainScaling:
 DEFAULT_BASE_GAIN = Path(__file__).parent / "gains" / "h2-pmu-4567.npz"
 
 
-def load_base_gain(config: EnvConfig, n_measurements: int) -> FloatArray:
-    """``K_0`` of ``config`` (shape ``(p, m)``), checked against its actuated generators.
+def load_base(config: EnvConfig, n_mac: int) -> tuple[FloatArray, WadcChannel | None]:
+    """``K_0`` of ``config`` and the WADC channel it was designed on (None: the PMU gain on ``y``).
+
+    A gain file written with a channel (``iao design --channel ...``) holds ``K_0`` on the
+    channel's signals (``(p, q)``, ``q`` the channel's selected signals); the environment then
+    runs the channel's washout and limit around the scheduled gain (module docstring).
 
     Raises
     ------
     EnvConfigError
-        If the file is missing or its gain drives other generators or has another shape.
+        If the file is missing, its gain drives other generators or has another shape, its
+        channel is for another number of machines, or the action cannot act on a channel
+        (only ``"scheduled"`` with ``schedule="rows"`` can: the residual and the split rows
+        are defined on the PMU vector's angle and speed columns).
     """
     path = Path(config.base_gain) if config.base_gain else DEFAULT_BASE_GAIN
     try:
         gain = load_static_gain(path)
-    except ControllerError as err:
+        channel = load_channel(path)
+    except (ControllerError, ValueError) as err:
         raise EnvConfigError(f"base_gain: {err}") from err
     if gain.actuated != config.actuated:
         raise EnvConfigError(
             f"base_gain: {path.name} drives generators {gain.actuated}, the environment "
             f"actuates {config.actuated}"
         )
-    if gain.K.shape != (len(config.actuated), n_measurements):
+    m = 2 * n_mac - 1
+    if channel is not None:
+        if channel.n_mac != n_mac:
+            raise EnvConfigError(
+                f"base_gain: the channel of {path.name} is for {channel.n_mac} machines, the "
+                f"case has {n_mac}"
+            )
+        if config.action != "scheduled" or config.schedule != "rows":
+            raise EnvConfigError(
+                f"base_gain: {path.name} is a gain on a WADC channel ({channel.measurement!r});"
+                " expected action='scheduled' with schedule='rows', got "
+                f"action={config.action!r}, schedule={config.schedule!r}"
+            )
+        m = channel.n_channels
+    if gain.K.shape != (len(config.actuated), m):
         raise EnvConfigError(
-            f"base_gain: expected a gain of shape ({len(config.actuated)}, {n_measurements}), "
+            f"base_gain: expected a gain of shape ({len(config.actuated)}, {m}), "
             f"{path.name} holds {gain.K.shape}"
         )
-    return np.array(gain.K)
+    return np.array(gain.K), channel
+
+
+def load_base_gain(config: EnvConfig, n_measurements: int) -> FloatArray:
+    """``K_0`` of ``config`` (:func:`load_base` without the channel; ``n_measurements`` is
+    ``2 n_mac - 1``)."""
+    return load_base(config, (n_measurements + 1) // 2)[0]
 
 
 @dataclass(frozen=True)
@@ -561,6 +607,9 @@ class ActionMap:
         ``k_res`` (residual) or ``s`` (scheduled); unused for ``full``.
     split : bool
         ``"scheduled"`` with ``"rows-split"`` blocks.
+    channel : WadcChannel or None
+        The WADC channel ``K_0`` acts on (its gains then have one column per channel signal,
+        ``(p, q)``); None: the PMU vector ``y``.
     """
 
     kind: ActionKind
@@ -568,6 +617,7 @@ class ActionMap:
     base: FloatArray | None = None
     span: float = 0.0
     split: bool = False
+    channel: WadcChannel | None = None
 
     @classmethod
     def from_config(cls, config: EnvConfig, n_mac: int) -> ActionMap:
@@ -575,11 +625,11 @@ class ActionMap:
         scaling = GainScaling.from_config(config, n_mac)
         if config.action == "full":
             return cls("full", scaling)
-        base = load_base_gain(config, scaling.n_measurements)
+        base, channel = load_base(config, n_mac)
         base.flags.writeable = False
         span = config.residual_scale if config.action == "residual" else config.schedule_span
         split = config.action == "scheduled" and config.schedule == "rows-split"
-        return cls(config.action, scaling, base, float(span), split)
+        return cls(config.action, scaling, base, float(span), split, channel)
 
     @property
     def action_dim(self) -> int:
@@ -589,7 +639,8 @@ class ActionMap:
         return self.scaling.action_dim
 
     def gain(self, action: ArrayLike) -> FloatArray:
-        """``K`` of shape ``(..., p, m)`` from actions of shape ``(..., d)`` (clipped)."""
+        """``K`` of shape ``(..., p, m)`` (``(..., p, q)`` on a channel) from actions of shape
+        ``(..., d)`` (clipped)."""
         if self.kind == "full" or self.base is None:
             return self.scaling.gain(action)
         if self.kind == "residual":
@@ -609,6 +660,85 @@ class ActionMap:
         out[..., :angles] = factor[..., :p, None] * self.base[:, :angles]
         out[..., angles:] = factor[..., p:, None] * self.base[:, angles:]
         return out
+
+
+@dataclass(frozen=True)
+class LoopMatrices:
+    """The loop the gain closes, continuous (for spectra) and on the control interval.
+
+    The state is the plant's ``x``, followed, on a WADC channel, by the channel's washout
+    states ``w`` (:meth:`toolbox.channel.WadcChannel.augment`): the gain multiplies ``z =
+    c_gain [x; w]`` (``y`` itself without a channel) and ``u = -K z``, clipped to
+    ``+-u_max_pu`` where the channel has a limit. On the control interval the washout is the
+    zero-order-hold discretization driven by the sampled ``y``, exactly as the deployed
+    controller (:class:`toolbox.dynamic.LtiController`) runs it.
+
+    Attributes
+    ----------
+    a, b : ndarray
+        Continuous ``A`` and ``B_1`` of the actuated exciters (``(n, n)``, ``(n, p)``).
+    c_gain : ndarray, shape (q, n)
+        The signals the gain multiplies.
+    c_y : ndarray, shape (m, n)
+        The PMU measurement ``y``.
+    a_d, b_d, b_pm_d : ndarray
+        Their discretization on ``dt_s`` (``b_pm_d``: the mechanical-power noise input).
+    u_max_pu : float or None
+        The channel's output limit.
+    """
+
+    a: FloatArray
+    b: FloatArray
+    c_gain: FloatArray
+    c_y: FloatArray
+    a_d: FloatArray
+    b_d: FloatArray
+    b_pm_d: FloatArray
+    u_max_pu: float | None = None
+
+    @property
+    def n_states(self) -> int:
+        """``n`` (plant and channel states)."""
+        return int(self.a.shape[0])
+
+    def signal(self, gain: FloatArray, x: FloatArray) -> FloatArray:
+        """``u = -K z`` (limited) of a batch: ``gain`` ``(N, p, q)``, ``x`` ``(N, n)``."""
+        u = -np.einsum("npm,nm->np", gain, x @ self.c_gain.T)
+        if self.u_max_pu is not None:
+            u = np.clip(u, -self.u_max_pu, self.u_max_pu)
+        return np.asarray(u)
+
+    @classmethod
+    def build(
+        cls,
+        lin: LinearModel,
+        plant: LinearPlant,
+        cols: NDArray[np.int64] | list[int],
+        channel: WadcChannel | None,
+        u_max_pu: float | None = None,
+    ) -> LoopMatrices:
+        """The loop of the plant ``lin`` (discretized as ``plant``) on the actuated ``cols``,
+        around ``channel`` (None: the static gain on ``y``), the signal limited to
+        ``u_max_pu`` (None: no limit; the channel's own limit, if smaller, holds)."""
+        b = np.ascontiguousarray(lin.B_vref[:, cols])
+        b_d = np.ascontiguousarray(plant.b_vref_d[:, cols])
+        if channel is None:
+            return cls(lin.A, b, lin.C, plant.c, plant.a_d, b_d, plant.b_pm_d, u_max_pu)
+        limits = [v for v in (u_max_pu, channel.u_max_pu) if v is not None]
+        a_big, b_big, c_gain = channel.augment(lin.A, b, lin.C)
+        af, bf, _, _ = channel.input_filter()
+        n, nf = lin.A.shape[0], af.shape[0]
+        big = np.zeros((nf + bf.shape[1], nf + bf.shape[1]))
+        big[:nf, :nf], big[:nf, nf:] = af, bf
+        e = scipy.linalg.expm(big * plant.dt_s)
+        phi, gamma = e[:nf, :nf], e[:nf, nf:]
+        a_d = np.zeros((n + nf, n + nf))
+        a_d[:n, :n], a_d[n:, :n], a_d[n:, n:] = plant.a_d, gamma @ plant.c, phi
+        pad = np.zeros((nf, b.shape[1]))
+        c_y = np.hstack([plant.c, np.zeros((plant.c.shape[0], nf))])
+        b_pm_d = np.vstack([plant.b_pm_d, np.zeros((nf, plant.b_pm_d.shape[1]))])
+        return cls(a_big, b_big, c_gain, c_y, a_d, np.vstack([b_d, pad]), b_pm_d,
+                   min(limits) if limits else None)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -639,6 +769,9 @@ class EnvSystem:
         Divisor of ``J`` in the reward (``j_open``, or 1 when not normalized).
     interarea_open_loop : complex
         The open-loop inter-area eigenvalue (``Im > 0``), tracked by the shield.
+    loop : LoopMatrices or None
+        The loop the gain closes (the plant and, on a WADC channel, its washout); None: built
+        from ``plant`` and ``b_act``, ``b_act_d`` (no channel).
     """
 
     config: EnvConfig
@@ -652,6 +785,19 @@ class EnvSystem:
     j_open: float
     j_norm: float
     interarea_open_loop: complex = 0j
+    loop: LoopMatrices | None = None
+
+    def __post_init__(self) -> None:
+        if self.loop is None:
+            loop = LoopMatrices(self.lin.A, self.b_act, self.lin.C, self.plant.c,
+                                self.plant.a_d, self.b_act_d, self.plant.b_pm_d)  # fmt: skip
+            object.__setattr__(self, "loop", loop)
+
+    @property
+    def closed(self) -> LoopMatrices:
+        """:attr:`loop` (always set after construction)."""
+        assert self.loop is not None
+        return self.loop
 
     @property
     def n_mac(self) -> int:
@@ -659,8 +805,10 @@ class EnvSystem:
         return len(self.lin.machine_numbers)
 
     def initial_state(self, episode_seed: int) -> FloatArray:
-        """The ringdown initial state of an episode seed (module docstring)."""
-        return ringdown_states(self.lin, count=1, seed=int(episode_seed))[0]
+        """The ringdown initial state of an episode seed (module docstring); the channel's
+        washout states, if any, start at zero (the deployed controller's reset)."""
+        x0 = ringdown_states(self.lin, count=1, seed=int(episode_seed))[0]
+        return np.concatenate([x0, np.zeros(self.closed.n_states - x0.size)])
 
     def j(self, closed: ArrayLike) -> float:
         """``J`` of closed-loop eigenvalues against :attr:`reference` (config's form, weights)."""
@@ -707,6 +855,7 @@ def build_system(config: EnvConfig) -> EnvSystem:
             f"reference eigenvalues of modes={config.modes!r}, got {config.dmd_rank}"
         )
     n_mac = len(lin.machine_numbers)
+    actions = ActionMap.from_config(config, n_mac)
     c = config
     j_open = j_value(np.linalg.eigvals(lin.A), reference, form=c.j_form, alpha=c.alpha,
                      beta=c.beta)  # fmt: skip
@@ -719,13 +868,14 @@ def build_system(config: EnvConfig) -> EnvSystem:
         lin=lin,
         plant=plant,
         scaling=GainScaling.from_config(config, n_mac),
-        actions=ActionMap.from_config(config, n_mac),
+        actions=actions,
         b_act=np.ascontiguousarray(lin.B_vref[:, cols]),
         b_act_d=np.ascontiguousarray(plant.b_vref_d[:, cols]),
         reference=reference,
         j_open=float(j_open),
         j_norm=float(j_open) if config.normalize_j else 1.0,
         interarea_open_loop=_interarea_eigenvalue(lin),
+        loop=LoopMatrices.build(lin, plant, cols, actions.channel, config.u_max_pu or None),
     )
 
 
@@ -797,10 +947,10 @@ class StepOutcome(NamedTuple):
 def initial_batch(system: EnvSystem, x0: ArrayLike) -> tuple[BatchState, FloatArray]:
     """The state and first observation of episodes starting at ``x0`` (shape ``(N, n)``)."""
     x = np.array(x0, dtype=np.float64, ndmin=2)
-    n = system.plant.n_states
+    n = system.closed.n_states
     if x.ndim != 2 or x.shape[1] != n:
         raise ValueError(f"x0: expected shape (N, {n}), got {np.shape(x0)}")
-    obs = system.scaling.observation(x @ system.plant.c.T)
+    obs = system.scaling.observation(x @ system.closed.c_y.T)
     count = x.shape[0]
     window = np.zeros((count, system.config.dmd_window, obs.shape[1]))
     window[:, -1] = obs
@@ -820,14 +970,15 @@ def _diverged(system: EnvSystem, x: FloatArray, y: FloatArray) -> BoolArray:
 def _exact_spectrum(
     system: EnvSystem, K: FloatArray, live: BoolArray
 ) -> tuple[FloatArray, BoolArray, list[ComplexArray | None]]:
-    """``max Re`` of ``eig(A - B_1 K C)``, whether unstable, and the eigenvalues (live rows)."""
+    """``max Re`` of ``eig(A - B_1 K C)``, whether unstable, and the eigenvalues (live rows;
+    on a WADC channel the loop with its washout, :class:`LoopMatrices`)."""
     count = K.shape[0]
     max_real = np.full(count, np.nan)
     eigs: list[ComplexArray | None] = [None] * count
     idx = np.flatnonzero(live)
     if idx.size:
-        lin = system.lin
-        a_cl = lin.A[None] - system.b_act[None] @ K[idx] @ lin.C[None]
+        loop = system.closed
+        a_cl = loop.a[None] - loop.b[None] @ K[idx] @ loop.c_gain[None]
         lam = np.linalg.eigvals(a_cl)
         max_real[idx] = lam.real.max(axis=1)
         for k, i in enumerate(idx):
@@ -963,7 +1114,7 @@ def advance(
     an interval ends there (the later intervals of the hold add nothing).
     """
     cfg = system.config
-    plant = system.plant
+    loop = system.closed
     hold = cfg.hold_steps
     a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
     proposed = a
@@ -984,10 +1135,9 @@ def advance(
     shaped = np.zeros(count)
     obs = np.zeros((count, system.scaling.n_measurements))
     for h in range(hold):
-        y = x @ plant.c.T
-        u = -np.einsum("npm,nm->np", K, y)
-        x = x @ plant.a_d.T + u @ system.b_act_d.T + e[:, h] @ plant.b_pm_d.T
-        y_next = np.where(diverged[:, None], 0.0, x @ plant.c.T)
+        u = loop.signal(K, x)
+        x = x @ loop.a_d.T + u @ loop.b_d.T + e[:, h] @ loop.b_pm_d.T
+        y_next = np.where(diverged[:, None], 0.0, x @ loop.c_y.T)
         diverged |= _diverged(system, x, y_next)
         y_seen = np.where(diverged[:, None], 0.0, y_next)
         obs = np.where(diverged[:, None], obs, system.scaling.observation(y_seen))
@@ -996,8 +1146,8 @@ def advance(
         if cfg.reward == "p_index":
             shaped -= np.where(diverged, 0.0, p_index(y_seen, n_mac=system.n_mac) / cfg.p_scale)
     if cfg.reward == "p_decay":
-        p_start = p_index(state.x @ plant.c.T, n_mac=system.n_mac)
-        p_end = p_index(x @ plant.c.T, n_mac=system.n_mac)
+        p_start = p_index(state.x @ loop.c_y.T, n_mac=system.n_mac)
+        p_end = p_index(x @ loop.c_y.T, n_mac=system.n_mac)
         with np.errstate(divide="ignore", invalid="ignore"):
             decay = np.log(np.maximum(p_start, P_FLOOR) / np.maximum(p_end, P_FLOOR))
         shaped = np.where(diverged, 0.0, decay)
@@ -1014,9 +1164,7 @@ def advance(
         full = (filled >= cfg.dmd_window) & ~diverged
         max_real, over, unstable, eigs = _dmd_spectrum(system, window, full, state.over)
     terminated = unstable | diverged
-    j = np.array(
-        [np.nan if terminated[i] else _j_or_open(system, eigs[i]) for i in range(count)]
-    )
+    j = np.array([np.nan if terminated[i] else _j_or_open(system, eigs[i]) for i in range(count)])
     if cfg.reward == "j":
         shaped = -hold * j / system.j_norm
     if cfg.gain_change_cost > 0:

@@ -25,13 +25,23 @@ from numpy.typing import ArrayLike, NDArray
 from drl.ddpg import Actor
 from drl.env import ActionMap, EnvConfig, build_system, shield_action
 from drl.train import TrainConfig, load_checkpoint
-from toolbox.controllers import ControlAction, ControllerError, PolicyGain
+from toolbox.channel import WadcChannel
+from toolbox.controllers import (
+    ControlAction,
+    Controller,
+    ControllerError,
+    OutputLimit,
+    PolicyGain,
+    StaticGain,
+)
+from toolbox.dynamic import LtiController
 
 __all__ = [
     "SHIPPED_AGENT",
     "SHIPPED_SCHEDULER",
     "ActorGain",
     "HeldPolicyGain",
+    "ScheduledChannel",
     "load_policy",
     "shipped_agent_path",
 ]
@@ -150,7 +160,82 @@ class HeldPolicyGain:
         return ControlAction(u_pu=u, wac_on=np.ones(yy.shape[:-1], dtype=bool), gain=k)
 
 
-def load_policy(path: str | os.PathLike[str], *, name: str = "DDPG") -> PolicyGain | HeldPolicyGain:
+@dataclass
+class ScheduledChannel:
+    """A gain scheduled on a WADC channel: ``u_wac = sat(-K_j z)``, ``z`` the washed-out
+    channel signals, ``K_j = policy(y(t_j))`` chosen every ``hold_steps`` control instants.
+
+    The channel's input filter (selection and washout, :meth:`WadcChannel.input_filter`) runs
+    with its own state, discretized by zero-order hold on the control interval as
+    :class:`toolbox.dynamic.LtiController` runs it; the policy decides from the PMU vector
+    ``y`` (the training observation), the gain multiplies ``z``, and the output is limited to
+    the channel's ``u_max_pu``. The simulators call :meth:`reset` before each run.
+
+    Attributes
+    ----------
+    policy : callable
+        Maps ``y`` of shape ``(..., m)`` to ``K`` of shape ``(..., p, q)``.
+    channel : WadcChannel
+        The channel (``q = channel.n_channels``).
+    actuated : tuple of int
+        Actuated machine numbers.
+    hold_steps : int
+        Control instants a gain is held for.
+    name : str
+        Label used in tables.
+    """
+
+    policy: Callable[[FloatArray], FloatArray]
+    channel: WadcChannel
+    actuated: tuple[int, ...]
+    hold_steps: int
+    name: str = "scheduled WADC channel"
+    _filter: LtiController | None = field(default=None, init=False, repr=False)
+    _gain: FloatArray | None = field(default=None, init=False, repr=False)
+    _calls: int = field(default=0, init=False, repr=False)
+
+    def freeze(self, gain: FloatArray) -> LtiController:
+        """The channel's controller around one frozen gain ``K`` (for spectra), without the
+        limit."""
+        return self.channel.lti(StaticGain(np.asarray(gain), actuated=self.actuated,
+                                           name=self.name))  # fmt: skip
+
+    def reset(self, batch_shape: tuple[int, ...], *, dt_s: float) -> None:
+        """Zero washout state; the next call chooses a gain."""
+        a, b, c, d = self.channel.input_filter()
+        q = self.channel.n_channels
+        self._filter = LtiController(a, b, -c, -d, actuated=tuple(range(q)), name=self.name)
+        self._filter.reset(batch_shape, dt_s=dt_s)
+        self._gain, self._calls = None, 0
+
+    def __call__(self, t_s: float, y: FloatArray) -> ControlAction:
+        """``sat(-K_j z)``, choosing ``K_j`` anew on every ``hold_steps``-th call."""
+        yy = np.asarray(y, dtype=np.float64)
+        m, q, p = self.channel.n_measurements, self.channel.n_channels, len(self.actuated)
+        if yy.shape[-1] != m:
+            raise ControllerError(f"y: expected {m} measurements, got shape {yy.shape}")
+        if self._filter is None:
+            raise ControllerError(f"controller {self.name!r}: call reset() before a run")
+        z = self._filter(t_s, yy).u_pu  # the filter's "output" is z (signs flipped above)
+        fresh = self._gain is None or self._gain.shape[:-2] != yy.shape[:-1]
+        if fresh or self._calls % self.hold_steps == 0:
+            k = np.asarray(self.policy(yy), dtype=np.float64)
+            if k.shape != yy.shape[:-1] + (p, q) or not np.all(np.isfinite(k)):
+                raise ControllerError(
+                    f"policy: expected a finite gain of shape {yy.shape[:-1] + (p, q)}, got "
+                    f"shape {k.shape}"
+                    + ("" if k.shape != yy.shape[:-1] + (p, q) else " with non-finite entries")
+                )
+            self._gain, self._calls = k, 0
+        self._calls += 1
+        assert self._gain is not None
+        u = -np.einsum("...pq,...q->...p", self._gain, z)
+        if self.channel.u_max_pu is not None:
+            u = np.clip(u, -self.channel.u_max_pu, self.channel.u_max_pu)
+        return ControlAction(u_pu=u, wac_on=np.ones(yy.shape[:-1], dtype=bool), gain=None)
+
+
+def load_policy(path: str | os.PathLike[str], *, name: str = "DDPG") -> Controller:
     """The trained actor of a run folder or checkpoint file as a :class:`PolicyGain`.
 
     Parameters
@@ -163,9 +248,12 @@ def load_policy(path: str | os.PathLike[str], *, name: str = "DDPG") -> PolicyGa
 
     Returns
     -------
-    PolicyGain
-        ``actuated`` from the run's environment config; its ``policy`` is an
-        :class:`ActorGain`.
+    Controller
+        A :class:`PolicyGain` (``actuated`` from the run's environment config; its ``policy``
+        is an :class:`ActorGain`); decisions held over several intervals give a
+        :class:`HeldPolicyGain`, a base gain on a WADC channel a :class:`ScheduledChannel`;
+        inside an :class:`~toolbox.controllers.OutputLimit` when the environment limited the
+        signal (``EnvConfig.u_max_pu``).
 
     Raises
     ------
@@ -193,7 +281,13 @@ def load_policy(path: str | os.PathLike[str], *, name: str = "DDPG") -> PolicyGa
     actions = ActionMap.from_config(config.env, n_mac=(obs_dim + 1) // 2)
     shield = config.env if config.env.safety == "shield" else None
     gain = ActorGain(actor, actions, shield)
-    if config.env.hold_steps > 1:
-        return HeldPolicyGain(gain, config.env.actuated, obs_dim, config.env.hold_steps, name)
-    return PolicyGain(policy=gain, actuated=config.env.actuated, n_measurements=obs_dim,
-                      name=name)  # fmt: skip
+    env = config.env
+    controller: Controller
+    if actions.channel is not None:
+        controller = ScheduledChannel(gain, actions.channel, env.actuated, env.hold_steps, name)
+    elif env.hold_steps > 1:
+        controller = HeldPolicyGain(gain, env.actuated, obs_dim, env.hold_steps, name)
+    else:
+        controller = PolicyGain(policy=gain, actuated=env.actuated, n_measurements=obs_dim,
+                                name=name)  # fmt: skip
+    return OutputLimit(controller, env.u_max_pu) if env.u_max_pu > 0 else controller
