@@ -35,7 +35,7 @@ import torch
 from numpy.typing import ArrayLike, NDArray
 from torch import nn
 
-from drl.replay import ReplayBatch
+from drl.replay import PrioritizedReplay, ReplayBatch
 
 __all__ = [
     "Actor",
@@ -43,6 +43,7 @@ __all__ = [
     "DDPGNetworks",
     "actor_loss",
     "critic_loss",
+    "ddpg_update",
     "gaussian_exploration",
     "make_networks",
     "polyak_update",
@@ -285,3 +286,39 @@ def gaussian_exploration(
     if not (np.isfinite(sigma) and sigma >= 0):
         raise ValueError(f"sigma: expected a finite value >= 0, got {sigma!r}")
     return np.clip(a + rng.normal(0.0, sigma, size=a.shape), -1.0, 1.0)
+
+
+def ddpg_update(
+    nets: DDPGNetworks,
+    buffer: PrioritizedReplay,
+    *,
+    batch_size: int,
+    gamma: float,
+    tau: float,
+    action_l2: float,
+    beta: float,
+    rng: np.random.Generator,
+) -> None:
+    """One DDPG update from a prioritized minibatch (§III-A, in place on ``nets`` and the
+    buffer's priorities).
+
+    The critic follows the importance-weighted TD loss to ``y = r + gamma (1 - d) Q'(s',
+    mu'(s'))`` (eq. (15) bootstrapped), the actor the deterministic policy gradient
+    ``-Q(s, mu(s))`` (plus ``action_l2 |mu(s)|^2``), both targets are soft-updated with ``tau``
+    (``Theta' <- tau Theta + (1 - tau) Theta'``) and the sampled transitions get the new
+    priorities ``|TD| + eps``.
+    """
+    batch = buffer.sample(batch_size, beta=beta, rng=rng)
+    target = td_target(batch, nets.actor_target, nets.critic_target, gamma=gamma)
+    loss_q, td = critic_loss(nets.critic, batch, target)
+    nets.critic_opt.zero_grad()
+    loss_q.backward()
+    nets.critic_opt.step()
+    loss_pi = actor_loss(nets.actor, nets.critic, batch.obs, action_l2=action_l2)
+    nets.actor_opt.zero_grad()
+    loss_pi.backward()
+    nets.actor_opt.step()
+    polyak_update(nets.actor.parameters(), nets.actor_target.parameters(), tau)
+    polyak_update(nets.critic.parameters(), nets.critic_target.parameters(), tau)
+    buffer.update_priorities(batch.indices, td.numpy())
+

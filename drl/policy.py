@@ -38,6 +38,7 @@ from toolbox.dynamic import LtiController
 
 __all__ = [
     "SHIPPED_AGENT",
+    "SHIPPED_FINETUNED",
     "SHIPPED_SCHEDULER",
     "ActorGain",
     "HeldPolicyGain",
@@ -54,11 +55,14 @@ SHIPPED_AGENT = Path(__file__).parent / "agents" / "paper-seed0"
 #: The trained ``scheduler``-preset agent (``iao train --preset scheduler --seed 0``): the gain
 #: scheduler of the comparison's "DDPG scheduler" rows.
 SHIPPED_SCHEDULER = Path(__file__).parent / "agents" / "scheduler-seed0"
+#: The same agent after the nonlinear stage (:func:`drl.finetune.finetune` through the training
+#: half of the fault family, signal limited to 0.05 pu): the "DDPG scheduler, fine-tuned" rows.
+SHIPPED_FINETUNED = Path(__file__).parent / "agents" / "scheduler-seed0-nonlinear"
 
 
 def shipped_agent_path(folder: Path | None = None) -> Path:
     """The folder of a shipped agent (default :data:`SHIPPED_AGENT`, or
-    :data:`SHIPPED_SCHEDULER`).
+    :data:`SHIPPED_SCHEDULER`, :data:`SHIPPED_FINETUNED`).
 
     Raises
     ------

@@ -50,15 +50,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from drl.ddpg import (
-    DDPGNetworks,
-    actor_loss,
-    critic_loss,
-    gaussian_exploration,
-    make_networks,
-    polyak_update,
-    td_target,
-)
+from drl.ddpg import DDPGNetworks, ddpg_update, gaussian_exploration, make_networks
 from drl.env import EnvConfig
 from drl.replay import PrioritizedReplay, RetrySet, beta_schedule
 from drl.vec_env import NewEnglandVecEnv
@@ -646,31 +638,10 @@ def train(
                 if len(buffer) < config.learning_starts:
                     continue
                 for _ in range(config.updates_per_step):
-                    # --- sample a prioritized minibatch ---
                     beta = beta_schedule(run.env_steps / total_steps, beta0=config.per_beta0)
-                    batch = buffer.sample(config.batch_size, beta=beta, rng=rng)
-
-                    # --- update the critic (importance-weighted TD loss) ---
-                    target = td_target(batch, nets.actor_target, nets.critic_target,
-                                       gamma=config.gamma)  # fmt: skip
-                    loss_q, td = critic_loss(nets.critic, batch, target)
-                    nets.critic_opt.zero_grad()
-                    loss_q.backward()
-                    nets.critic_opt.step()
-
-                    # --- update the actor (deterministic policy gradient) ---
-                    loss_pi = actor_loss(nets.actor, nets.critic, batch.obs,
-                                         action_l2=config.action_l2)  # fmt: skip
-                    nets.actor_opt.zero_grad()
-                    loss_pi.backward()
-                    nets.actor_opt.step()
-
-                    # --- soft-update the targets; new priorities |TD| + eps ---
-                    polyak_update(nets.actor.parameters(), nets.actor_target.parameters(),
-                                  config.tau)  # fmt: skip
-                    polyak_update(nets.critic.parameters(), nets.critic_target.parameters(),
-                                  config.tau)  # fmt: skip
-                    buffer.update_priorities(batch.indices, td.numpy())
+                    ddpg_update(nets, buffer, batch_size=config.batch_size, gamma=config.gamma,
+                                tau=config.tau, action_l2=config.action_l2, beta=beta,
+                                rng=rng)  # fmt: skip
                     run.updates += 1
 
             # --- the round's learning curve, the retry set, the checkpoint ---

@@ -43,6 +43,7 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 
+from drl.finetune import split_faults
 from studies.common import (
     StudyContext,
     StudyError,
@@ -86,8 +87,15 @@ class FaultFamilyStudyConfig:
         Point about which P(t), the settling time and the SCS's P are measured
         (:class:`toolbox.closedloop.EvaluationConfig`).
     output_limit_pu : float or None
-        Also run every wide-area controller with its signal clipped to this (rows
-        ``"<name>, |u| <= L pu"``); ``None``: no such rows.
+        Also run every wide-area controller that has no limit of its own with its signal
+        clipped to this (rows ``"<name>, |u| <= L pu"``; default 0.05 pu: the static gains,
+        unlimited, lose synchronism in nearly every fault, clipped they ride through most of
+        them, and a comparison with the limited agents is fair only against them limited too);
+        ``None``: no such rows.
+    held_out_every : int
+        The fault split of the nonlinear stage (:func:`drl.finetune.split_faults`): the runs
+        say which faults the fine-tuned agent never trained on (``held_out``), and the summary
+        gives the counts on those apart.
     include_agent : bool
         Include the two DDPG entries of the suite.
     operating_points : tuple of str
@@ -98,7 +106,8 @@ class FaultFamilyStudyConfig:
     dt_s: float = 0.02
     delay_s: float = 0.0
     reference: Literal["post-fault", "pre-fault"] = "post-fault"
-    output_limit_pu: float | None = None
+    output_limit_pu: float | None = 0.05
+    held_out_every: int = 2
     include_agent: bool = True
     operating_points: tuple[str, ...] = ()
 
@@ -114,6 +123,12 @@ class FaultFamilyStudyConfig:
         lim = self.output_limit_pu
         if lim is not None and not (isinstance(lim, int | float) and np.isfinite(lim) and lim > 0):
             raise StudyError(f"output_limit_pu: expected None or a limit > 0 pu, got {lim!r}")
+        if isinstance(self.held_out_every, bool) or not (
+            isinstance(self.held_out_every, int) and self.held_out_every >= 2
+        ):
+            raise StudyError(
+                f"held_out_every: expected an integer >= 2, got {self.held_out_every!r}"
+            )
         if self.operating_points:
             raise StudyError(
                 "operating_points: derived operating points need toolbox.operating_point, "
@@ -122,8 +137,9 @@ class FaultFamilyStudyConfig:
 
     @classmethod
     def quick(cls) -> FaultFamilyStudyConfig:
-        """The small version the tests run: 6 faults (2 lost by PSS only), 4 s, no agent."""
-        return cls(family=FaultFamilyConfig.quick(), include_agent=False)
+        """The small version the tests run: 6 faults (2 lost by PSS only), 4 s, no agent, no
+        limited rows."""
+        return cls(family=FaultFamilyConfig.quick(), include_agent=False, output_limit_pu=None)
 
 
 @dataclass(frozen=True)
@@ -177,13 +193,16 @@ def _controllers(cfg: FaultFamilyStudyConfig, ctx: StudyContext) -> list[tuple[s
     out: list[tuple[str, Any]] = [(e.name, e.controller) for e in suite if e.kind in PMU_KINDS]
     if cfg.output_limit_pu is not None:
         lim = float(cfg.output_limit_pu)
+        kinds = {e.name: e.kind for e in suite}
         out += [(limited_label(name, lim), OutputLimit(c, lim)) for name, c in out
-                if c is not None]  # fmt: skip
+                if c is not None and kinds[name] != "dynamic"
+                and not isinstance(c, OutputLimit)]  # fmt: skip
     return out
 
 
-def _runs_frame(rows: list[dict[str, Any]]) -> pd.DataFrame:
+def _runs_frame(rows: list[dict[str, Any]], held_out: set[str]) -> pd.DataFrame:
     frame = pd.DataFrame(rows)
+    frame["held_out"] = frame["scenario"].isin(held_out)
     base = frame[frame["controller"] == BASELINE].set_index("scenario")
     frame["p_ratio_vs_pss_only"] = frame["cumulative_p"].to_numpy() / frame["scenario"].map(
         base["cumulative_p"]
@@ -200,11 +219,16 @@ def _summary_frame(runs: pd.DataFrame) -> pd.DataFrame:
         ok = g[g["rides_through"]]
         lost = g[~g["rides_through"]]["lost_synchronism_at_s"]
         ratio = ok["p_ratio_vs_pss_only"]
+        held = g[g["held_out"]]
+        held_ratio = held[held["rides_through"]]["p_ratio_vs_pss_only"]
         rows.append({
             "controller": name,
             "faults": len(g),
             "rides_through": int(g["rides_through"].sum()),
             "rides_through_share": float(g["rides_through"].mean()),
+            "held_out_faults": len(held),
+            "held_out_rides_through": int(held["rides_through"].sum()),
+            "held_out_mean_p_ratio": float(held_ratio.mean()) if len(held_ratio) else np.nan,
             "mean_p_ratio": float(ratio.mean()) if len(ok) else np.nan,
             "median_p_ratio": float(ratio.median()) if len(ok) else np.nan,
             "below_pss_only_share": float((ratio < 1.0).mean()) if len(ok) else np.nan,
@@ -280,7 +304,8 @@ def run(context: StudyContext, config: FaultFamilyStudyConfig | None = None) -> 
     ]
     rows = [row for chunk in parallel_map(_run_chunk, tasks, executor=context.executor)
             for row in chunk]  # fmt: skip
-    runs = _runs_frame(rows)
+    held = {s.name for s in split_faults(scenarios, cfg.held_out_every)[1]}
+    runs = _runs_frame(rows, held)
     summary = _summary_frame(runs)
     pss_lost = _pss_lost_frame(runs)
     numbers: dict[str, Any] = {

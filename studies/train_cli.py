@@ -3,9 +3,14 @@
 ``iao train --preset quick|paper|p-index|scheduler --seed S --out DIR [--resume]`` runs
 :func:`drl.train.train` with a tqdm progress bar (episodes, the 20-episode average return,
 unstable episodes) and prints where the learning curve and the checkpoint are. ``--resume``
-continues the run in ``DIR`` from its last checkpoint. :func:`add_train_parser` adds the
-subcommand to the ``iao`` parser; errors of the user's input are one line on stderr with exit
-status 2.
+continues the run in ``DIR`` from its last checkpoint.
+
+``iao finetune --from DIR --out DIR2 [--episodes N] [--u-max U] [--seed S] [--resume]`` runs the
+nonlinear stage (:func:`drl.finetune.finetune`) on a shielded scheduler of ``iao train``
+through the training half of the fault family, with a progress bar (episodes, faults lost).
+
+:func:`add_train_parser` adds both subcommands to the ``iao`` parser; errors of the user's
+input are one line on stderr with exit status 2.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from drl.finetune import NONLINEAR_CURVE_NAME, FinetuneConfig, finetune
 from drl.train import CHECKPOINT_NAME, CURVE_NAME, PRESETS, RoundReport, preset, train
 
 __all__ = ["add_train_parser"]
@@ -54,8 +60,38 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_finetune(args: argparse.Namespace) -> int:
+    """Run ``iao finetune`` for parsed ``args``; returns the exit status."""
+    try:
+        config = FinetuneConfig(episodes=args.episodes, u_max_pu=args.u_max, seed=args.seed)
+    except ValueError as err:
+        print(f"iao finetune: {err}", file=sys.stderr)
+        return 2
+    with tqdm(total=config.episodes, unit="fault", disable=args.quiet) as bar:
+
+        def on_episode(done: int, total: int) -> None:
+            bar.n = done
+            bar.refresh()
+
+        try:
+            result = finetune(args.source, args.out, config, resume=args.resume,
+                              on_episode=on_episode)  # fmt: skip
+        except (FileExistsError, FileNotFoundError, ValueError) as err:
+            print(f"iao finetune: {err}", file=sys.stderr)
+            return 2
+    curve = result.curve
+    lost = int(curve["lost_count"].iloc[-1]) if len(curve) else 0
+    print(
+        f"wrote {result.out_dir / NONLINEAR_CURVE_NAME} and {result.out_dir / CHECKPOINT_NAME}: "
+        f"{result.episodes_done} faults ({len(result.train_faults)} training faults, "
+        f"{len(result.held_out_faults)} held out), {result.updates} updates in "
+        f"{result.wall_s:.1f} s; lost synchronism in {lost} episodes"
+    )
+    return 0
+
+
 def add_train_parser(subparsers: Any, handlers: dict[str, _Handler]) -> argparse.ArgumentParser:
-    """Add ``train`` to the ``iao`` subcommands and register its handler.
+    """Add ``train`` and ``finetune`` to the ``iao`` subcommands and register their handlers.
 
     Parameters
     ----------
@@ -81,4 +117,22 @@ def add_train_parser(subparsers: Any, handlers: dict[str, _Handler]) -> argparse
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     handlers["train"] = _cmd_train
+    f: argparse.ArgumentParser = subparsers.add_parser(
+        "finetune", help="fine-tune a trained scheduler on the nonlinear plant (fault family)"
+    )
+    defaults = FinetuneConfig()
+    f.add_argument("--from", dest="source", required=True,
+                   help="run folder of 'iao train' (a shielded scheduler)")  # fmt: skip
+    f.add_argument("--out", required=True, help="output folder of the fine-tuned agent")
+    f.add_argument("--episodes", type=int, default=defaults.episodes, help="faults to train on")
+    f.add_argument(
+        "--u-max",
+        type=float,
+        default=defaults.u_max_pu,
+        help="limit of the wide-area signal (pu), kept by the deployed agent",
+    )
+    f.add_argument("--seed", type=int, default=0, help="the stage's one seed")
+    f.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    f.add_argument("--quiet", action="store_true", help="no progress bar")
+    handlers["finetune"] = _cmd_finetune
     return p

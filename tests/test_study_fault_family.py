@@ -94,10 +94,14 @@ def test_pss_lost_listed_apart() -> None:
         runs[col] = 0.1
     runs["lost_synchronism_at_s"] = [np.nan, 1.5, np.nan, np.nan]
     runs["cause"] = ["", "loss", "", ""]
-    frame = ff._runs_frame(runs.to_dict(orient="records"))
+    frame = ff._runs_frame(runs.to_dict(orient="records"), held_out={"a"})
     assert list(frame["p_ratio_vs_pss_only"]) == [1.0, 1.0, 0.5, 3.0 / 9.0]
+    assert list(frame["held_out"]) == [True, False, True, False]
     summary = ff._summary_frame(frame).set_index("controller")
     assert summary.loc["K", "faults"] == 1 and summary.loc["K", "median_p_ratio"] == 0.5
+    assert summary.loc["K", "held_out_faults"] == 1
+    assert summary.loc["K", "held_out_rides_through"] == 1
+    assert summary.loc["K", "held_out_mean_p_ratio"] == 0.5
     lost = ff._pss_lost_frame(frame)
     assert list(lost["scenario"]) == ["b", "b"] and list(lost["rides_through"]) == [False, True]
 
@@ -109,6 +113,7 @@ def test_pss_lost_listed_apart() -> None:
         ({"delay_s": -1.0}, "delay_s"),
         ({"reference": "post"}, "reference"),
         ({"output_limit_pu": 0.0}, "output_limit_pu"),
+        ({"held_out_every": 1}, "held_out_every"),
         ({"operating_points": ("load-110",)}, "operating_points"),
     ],
 )
@@ -124,7 +129,10 @@ def test_output_limit_rows(tmp_path: Path) -> None:
     res = ff.run(ctx, cfg)
     runs = res.tables["fault_family_runs"]
     limited = runs[runs["controller"].str.endswith(", |u| <= 0.05 pu")]
-    assert len(limited) == 2 * 4 and (limited["max_u_pu"] <= 0.05 + 1e-12).all()
+    # the three static gains; the WADC channel has its own limit and gets no such row
+    assert len(limited) == 2 * 3 and (limited["max_u_pu"] <= 0.05 + 1e-12).all()
+    assert not limited["controller"].str.startswith("H2 WADC channel").any()
+    assert list(runs.drop_duplicates("scenario")["held_out"]) == [False, True]
 
 
 def test_no_post_fault_equilibrium_falls_back(

@@ -52,3 +52,26 @@ def test_train_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture
     assert capsys.readouterr().err.strip() == ("iao train: seed: expected an integer >= 0, got -1")
     with pytest.raises(SystemExit):
         _parser()[0].parse_args(["train", "--preset", "huge", "--out", str(tmp_path)])
+
+
+def test_finetune_two_faults_and_errors(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from drl.finetune import NONLINEAR_CURVE_NAME
+    from drl.policy import SHIPPED_AGENT, SHIPPED_SCHEDULER
+
+    out = tmp_path / "stage2"
+    argv = ("finetune", "--from", str(SHIPPED_SCHEDULER), "--out", str(out), "--episodes", "2",
+            "--quiet")  # fmt: skip
+    assert _run(*argv) == 0
+    captured = capsys.readouterr()
+    assert "2 faults" in captured.out and "held out" in captured.out
+    assert (out / NONLINEAR_CURVE_NAME).is_file() and (out / CHECKPOINT_NAME).is_file()
+    assert _run(*argv) == 2  # the folder holds a run
+    assert "already holds a run" in capsys.readouterr().err
+    bad = ("finetune", "--from", str(SHIPPED_AGENT), "--out", str(tmp_path / "x"), "--quiet")
+    assert _run(*bad) == 2
+    assert "stage1: expected a gain scheduler" in capsys.readouterr().err
+    assert _run("finetune", "--from", str(SHIPPED_SCHEDULER), "--out", str(tmp_path / "y"),
+                "--u-max", "0", "--quiet") == 2  # fmt: skip
+    assert "u_max_pu" in capsys.readouterr().err

@@ -1,0 +1,84 @@
+"""Stage 2: fine-tuning a shielded scheduler on the nonlinear plant through a fault family."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from drl.finetune import (
+    FINETUNE_NAME,
+    NONLINEAR_CURVE_NAME,
+    FinetuneConfig,
+    FinetuneError,
+    finetune,
+    split_faults,
+)
+from drl.policy import SHIPPED_AGENT, SHIPPED_SCHEDULER, load_policy
+from toolbox.controllers import OutputLimit
+from toolbox.fault_family import FaultFamilyConfig, fault_family
+
+#: 4 training faults (both ends of 3-4 and 16-17 ... minus the held-out ones), 4 s each.
+QUICK = FinetuneConfig(family=FaultFamilyConfig.quick(), episodes=4, learning_starts=8,
+                       batch_size=8, updates_per_decision=1, checkpoint_every=2,
+                       seed=5)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("finetune")
+    finetune(SHIPPED_SCHEDULER, out, QUICK)
+    return out
+
+
+def test_split_holds_out_every_other_fault() -> None:
+    scenarios = fault_family(FaultFamilyConfig.quick()).scenarios
+    train, held = split_faults(scenarios, 2)
+    assert len(train) + len(held) == len(scenarios) == 6
+    assert not {s.name for s in train} & {s.name for s in held}
+    assert [s.name for s in held] == [scenarios[i].name for i in (1, 3, 5)]
+
+
+def test_run_folder_is_a_deployable_agent(run: Path) -> None:
+    curve = pd.read_csv(run / NONLINEAR_CURVE_NAME)
+    assert len(curve) == 4 and list(curve["episode"]) == [0, 1, 2, 3]
+    record = json.loads((run / FINETUNE_NAME).read_text())
+    held = set(record["held_out_faults"])
+    assert not held & set(curve["scenario"]), "a held-out fault was trained on"
+    assert set(curve["scenario"]) <= set(record["train_faults"])
+    # the faults PSS only loses (28-29) are not trained on
+    assert not any("l28-29" in s for s in record["train_faults"])
+    assert (curve["decisions"] > 0).all() and np.isfinite(curve["reward"]).all()
+    controller = load_policy(run, name="stage 2")
+    assert isinstance(controller, OutputLimit) and controller.u_max_pu == QUICK.u_max_pu
+
+
+def test_same_seed_same_curve_and_resume(run: Path, tmp_path: Path) -> None:
+    """A run split in two (resume) gives the curve of the uninterrupted run with the same seed."""
+    whole = pd.read_csv(run / NONLINEAR_CURVE_NAME)
+    half = finetune(SHIPPED_SCHEDULER, tmp_path, QUICK, stop_after=2)
+    assert half.episodes_done == 2
+    with pytest.raises(FileExistsError, match="already holds a run"):
+        finetune(SHIPPED_SCHEDULER, tmp_path, QUICK)
+    with pytest.raises(FinetuneError, match="other settings"):
+        finetune(SHIPPED_SCHEDULER, tmp_path, replace(QUICK, seed=6), resume=True)
+    rest = finetune(SHIPPED_SCHEDULER, tmp_path, QUICK, resume=True)
+    assert rest.episodes_done == 4
+    pd.testing.assert_frame_equal(rest.curve, whole, check_dtype=False)
+
+
+def test_stage1_must_be_a_shielded_scheduler(tmp_path: Path) -> None:
+    with pytest.raises(FinetuneError, match="stage1: expected a gain scheduler"):
+        finetune(SHIPPED_AGENT, tmp_path, QUICK)
+
+
+@pytest.mark.parametrize(("field", "value"), [("episodes", 0), ("held_out_every", 1),
+                                              ("u_max_pu", 0.0), ("exploration_sigma", -1.0),
+                                              ("p_scale", float("nan"))])  # fmt: skip
+def test_config_errors_name_the_field(field: str, value: float) -> None:
+    with pytest.raises(FinetuneError, match=field):
+        FinetuneConfig(**{field: value})
