@@ -1,10 +1,11 @@
 """Case data of a power system and its loader.
 
 A case is a folder holding ``case.toml`` (name, title, source, system bases) and four CSV tables,
-``bus.csv``, ``line.csv``, ``machine.csv`` and ``exciter.csv``, with an optional ``pss.csv``. The
-columns of the first four are the field names of :class:`BusData`, :class:`LineData`,
-:class:`MachineData` and :class:`ExciterData`; ``pss.csv`` uses the PSS table format of
-:func:`load_pss_table`. Packaged cases live in ``toolbox/cases/`` (see :func:`available_cases`).
+``bus.csv``, ``line.csv``, ``machine.csv`` and ``exciter.csv``, with an optional ``pss.csv`` and an
+optional ``governor.csv``. The columns of the first four and of ``governor.csv`` are the field
+names of :class:`BusData`, :class:`LineData`, :class:`MachineData`, :class:`ExciterData` and
+:class:`GovernorData`; ``pss.csv`` uses the PSS table format of :func:`load_pss_table`. Packaged
+cases live in ``toolbox/cases/`` (see :func:`available_cases`).
 
 The tables follow the Power System Toolbox (PST) data layout and semantics: bus and line data in
 pu on the system base ``base_mva``, machine and exciter data on each machine's own MVA base, times
@@ -40,6 +41,7 @@ __all__ = [
     "Case",
     "CaseDataError",
     "ExciterData",
+    "GovernorData",
     "LineData",
     "MachineData",
     "PssData",
@@ -58,11 +60,12 @@ FloatArray = NDArray[np.float64]
 _CASES_DIR = Path(__file__).resolve().parent / "cases"
 _CASE_FILE = "case.toml"
 _PSS_FILE = "pss.csv"
+_GOVERNOR_FILE = "governor.csv"
 
 # Fields holding integers (bus, line end, machine and generator numbers, type codes); all others are
 # floats.
 _INT_FIELDS = frozenset(
-    {"number", "bus_type", "from_bus", "to_bus", "bus", "exc_type", "gen", "pss_type"}
+    {"number", "bus_type", "from_bus", "to_bus", "bus", "exc_type", "gen", "pss_type", "tg_type"}
 )
 
 
@@ -372,6 +375,58 @@ class PssData(_Table):
     v_min_pu: FloatArray
 
 
+@dataclass(frozen=True, eq=False)
+class GovernorData(_Table):
+    """Turbine-governor table (PST ``tg_con``, the simple model ``tg``), one entry per governor.
+
+    The speed governor turns the speed error into a power order limited to ``[0, t_max_pu]``, a
+    servo lag follows it, then the governor lead-lag and the turbine (high-pressure section and
+    reheater) lead-lag (see :mod:`toolbox.dynamics`)::
+
+        order = clip(P_ref + inv_droop_pu (wf_pu - omega), 0, t_max_pu)
+        p_m   = order / (1 + s ts_s) * (1 + s t3_s) / (1 + s tc_s) * (1 + s t4_s) / (1 + s t5_s)
+
+    Attributes
+    ----------
+    tg_type : ndarray of int64
+        Turbine model number; 1 (PST's simple ``tg``) is the only one (PST column 1).
+    gen : ndarray of int64
+        Number of the machine the governor drives (2).
+    wf_pu : ndarray of float64
+        Speed set point, pu (3); 1 in every PST data file.
+    inv_droop_pu : ndarray of float64
+        Steady-state gain 1/R, pu power (machine base) per pu speed (4); 0 = no speed feedback
+        (a base-loaded unit). A droop of 5 % is ``inv_droop_pu = 20``.
+    t_max_pu : ndarray of float64
+        Maximum power order, pu on the machine base (5).
+    ts_s : ndarray of float64
+        Servo time constant T_s, s (6).
+    tc_s : ndarray of float64
+        Governor time constant T_c (the lag of the governor lead-lag), s (7).
+    t3_s : ndarray of float64
+        Transient gain time constant T_3 (the lead of the governor lead-lag), s (8).
+    t4_s : ndarray of float64
+        High-pressure section time constant T_4 (the lead of the turbine lead-lag), s (9); a
+        negative T_4 is PST's hydro approximation (water inertia, a non-minimum-phase zero).
+    t5_s : ndarray of float64
+        Reheater time constant T_5 (the lag of the turbine lead-lag), s (10).
+    """
+
+    _name: ClassVar[str] = "governor"
+    _key: ClassVar[str] = "governor on gen {gen}"
+
+    tg_type: IntArray
+    gen: IntArray
+    wf_pu: FloatArray
+    inv_droop_pu: FloatArray
+    t_max_pu: FloatArray
+    ts_s: FloatArray
+    tc_s: FloatArray
+    t3_s: FloatArray
+    t4_s: FloatArray
+    t5_s: FloatArray
+
+
 # Column names of a PSS table file and the fields they fill, in file order.
 _PSS_COLUMNS: Mapping[str, str] = {
     "type": "pss_type",
@@ -410,6 +465,9 @@ class Case:
         The data tables.
     pss : PssData or None
         Power system stabilizers, or None when the case has none.
+    governor : GovernorData or None
+        Turbine-governors, or None when the case has none (every machine then runs at constant
+        mechanical power).
     """
 
     name: str
@@ -422,6 +480,7 @@ class Case:
     machine: MachineData
     exciter: ExciterData
     pss: PssData | None = None
+    governor: GovernorData | None = None
 
     @property
     def n_bus(self) -> int:
@@ -442,6 +501,11 @@ class Case:
     def n_exc(self) -> int:
         """Number of exciters."""
         return self.exciter._n_rows()
+
+    @property
+    def n_gov(self) -> int:
+        """Number of turbine-governors (0 without a governor table)."""
+        return 0 if self.governor is None else self.governor._n_rows()
 
     def bus_position(self, number: int | ArrayLike) -> IntArray:
         """Return the 0-based row(s) of the bus table holding the given bus number(s).
@@ -518,6 +582,28 @@ class Case:
             _require_member(pss, "gen", self.machine.number, expected="a machine number")
         return dataclasses.replace(self, pss=pss)
 
+    def with_governor(self, governor: GovernorData | None) -> Case:
+        """Return a validated copy of the case with its turbine-governor table replaced.
+
+        Parameters
+        ----------
+        governor : GovernorData or None
+            The new governor table, or None for a case without governors.
+
+        Returns
+        -------
+        Case
+            The copy; the case itself is unchanged.
+
+        Raises
+        ------
+        CaseDataError
+            If the governor table is invalid or names a machine the case does not have.
+        """
+        if governor is not None:
+            _check_governor(governor, self.machine)
+        return dataclasses.replace(self, governor=governor)
+
 
 def _positions(numbers: IntArray, wanted: int | ArrayLike, *, what: str) -> IntArray:
     """Return the positions of ``wanted`` in ``numbers`` (unique), shaped like ``wanted``."""
@@ -567,7 +653,9 @@ def validate_case(case: Case) -> None:
     MVA base, x_d, x'_d, x_q, x'_q and T'_d0, ``ra >= 0``; at most one exciter per known machine,
     type 1 or 2, T_R, T_A, T_B, T_C, T_E ``>= 0``, ``T_F > 0``, ``K_A > 0``,
     ``vr_max >= vr_min``; at most one PSS per known machine, type 1, T_w, T_d1, T_d2 ``> 0``,
-    T_n1, T_n2 ``>= 0``, ``v_max > v_min``.
+    T_n1, T_n2 ``>= 0``, ``v_max > v_min``; at most one governor per known machine, type 1,
+    ``wf > 0``, ``1/R >= 0``, ``T_max > 0``, T_s, T_c, T_5 ``> 0`` (the model divides by them),
+    ``T_3 >= 0`` (T_4 may be negative: PST's hydro rows).
     """
     for field in ("base_mva", "base_freq_hz"):
         value = getattr(case, field)
@@ -581,6 +669,8 @@ def validate_case(case: Case) -> None:
     if case.pss is not None:
         _check_pss(case.pss)
         _require_member(case.pss, "gen", case.machine.number, expected="a machine number")
+    if case.governor is not None:
+        _check_governor(case.governor, case.machine)
 
 
 def _require(
@@ -740,6 +830,25 @@ def _check_pss(pss: PssData) -> None:
     )
 
 
+def _check_governor(governor: GovernorData, machine: MachineData) -> None:
+    """Check a turbine-governor table and the machines it names."""
+    _require_finite(governor)
+    _require_member(governor, "gen", machine.number, expected="a machine number")
+    _require_unique(governor, "gen", expected="a machine without another governor")
+    _require(
+        governor,
+        governor.tg_type == 1,
+        field="tg_type",
+        expected="1 (PST's simple turbine-governor tg; other models are not supported)",
+    )
+    _require(governor, governor.wf_pu > 0, field="wf_pu", expected="> 0")
+    _require(governor, governor.inv_droop_pu >= 0, field="inv_droop_pu", expected=">= 0 (1/R)")
+    _require(governor, governor.t_max_pu > 0, field="t_max_pu", expected="> 0")
+    for field in ("ts_s", "tc_s", "t5_s"):
+        _require(governor, getattr(governor, field) > 0, field=field, expected="> 0 (divided by)")
+    _require(governor, governor.t3_s >= 0, field="t3_s", expected=">= 0")
+
+
 # --------------------------------------------------------------------------------------------------
 # Files
 # --------------------------------------------------------------------------------------------------
@@ -769,7 +878,7 @@ def available_cases() -> tuple[str, ...]:
     Examples
     --------
     >>> available_cases()
-    ('new-england', 'two-area')
+    ('new-england', 'new-england-governors', 'two-area')
     """
     return tuple(
         sorted(
@@ -788,7 +897,8 @@ def load_case(name_or_path: str | os.PathLike[str]) -> Case:
     name_or_path : str or path-like
         The name of a packaged case (see :func:`available_cases`), or a folder holding
         ``case.toml``, ``bus.csv``, ``line.csv``, ``machine.csv``, ``exciter.csv`` and optionally
-        ``pss.csv``. A string that names a packaged case is taken as that case.
+        ``pss.csv`` and ``governor.csv``. A string that names a packaged case is taken as that
+        case.
 
     Returns
     -------
@@ -810,6 +920,7 @@ def load_case(name_or_path: str | os.PathLike[str]) -> Case:
     folder = case_folder(name_or_path)
     header = _read_case_toml(folder / _CASE_FILE)
     pss_path = folder / _PSS_FILE
+    governor_path = folder / _GOVERNOR_FILE
     case = Case(
         name=header["name"],
         title=header["title"],
@@ -821,6 +932,7 @@ def load_case(name_or_path: str | os.PathLike[str]) -> Case:
         machine=_read_table(folder / "machine.csv", MachineData),
         exciter=_read_table(folder / "exciter.csv", ExciterData),
         pss=load_pss_table(pss_path) if pss_path.is_file() else None,
+        governor=(_read_table(governor_path, GovernorData) if governor_path.is_file() else None),
     )
     validate_case(case)
     return case
@@ -899,8 +1011,9 @@ def write_case(case: Case, folder: str | os.PathLike[str], *, notes: str | None 
         The case; it is validated first.
     folder : str or path-like
         Destination folder, created if missing. ``case.toml``, the four tables and, when the
-        case has PSS, ``pss.csv`` are written into it, each atomically; a ``pss.csv`` left from
-        an earlier case with PSS is removed when this one has none.
+        case has them, ``pss.csv`` and ``governor.csv`` are written into it, each atomically; a
+        ``pss.csv`` or ``governor.csv`` left from an earlier case is removed when this one has
+        no such table.
     notes : str, optional
         The ``notes`` entry of ``case.toml``.
 
@@ -953,6 +1066,10 @@ def write_case(case: Case, folder: str | os.PathLike[str], *, notes: str | None 
         write_pss_table(case.pss, target / _PSS_FILE)
     else:
         (target / _PSS_FILE).unlink(missing_ok=True)
+    if case.governor is not None:
+        _write_table(case.governor, target / _GOVERNOR_FILE)
+    else:
+        (target / _GOVERNOR_FILE).unlink(missing_ok=True)
     return target
 
 
