@@ -26,6 +26,23 @@ Models (PST 3 files in brackets):
   legacy PST 3 ``pss.m`` does: it divides the washout output by ``T_w`` (washout
   ``s / (1 + s T_w)``; the April 2011 correction "do not divide by Tw" is not in it), so a
   legacy table with ``K = 10, T_w = 10`` is ``K = 1`` here.
+* **Turbine-governor** (``tg``, PST's simple model, ``tg_con`` type 1), three states per governor:
+  the servo output ``tg_servo``, the governor lead-lag state ``tg_lead`` and the reheater state
+  ``tg_reheat``, with ``a = T_3 / T_c`` and ``b = T_4 / T_5``::
+
+      order            = clip(P_ref + (w_f - omega) / R, 0, T_max)
+      d tg_servo / dt  = (order - tg_servo) / T_s
+      d tg_lead / dt   = ((1 - a) tg_servo - tg_lead) / T_c
+      y_gov            = tg_lead + a tg_servo                 # (1 + s T_3) / (1 + s T_c)
+      d tg_reheat / dt = ((1 - b) y_gov - tg_reheat) / T_5
+      p_m              = tg_reheat + b y_gov                  # (1 + s T_4) / (1 + s T_5)
+
+  ``p_m`` (pu, machine base) replaces the constant mechanical power of its machine;
+  ``u_pm`` is still added to it (the noise channel is the turbine's output, not the governor's
+  reference). ``P_ref = p_m0 - (w_f - 1) / R`` makes the load-flow point an equilibrium at
+  synchronous speed (PST sets ``P_ref = p_m0``, the same for ``w_f = 1``, as in every PST data
+  file); in steady state ``p_m - p_m0 = -(omega - 1) / R``, the droop. Machines without a
+  governor keep a constant ``p_m``.
 * **Network**: constant-impedance loads and each machine a voltage ``psi`` behind
   ``r_a + j x'_d``; the network is Kron-reduced to the internal nodes (``red_ybus``), so the
   algebraic equations are solved exactly by one complex matrix product ``I = Y_red psi`` at every
@@ -35,7 +52,8 @@ Models (PST 3 files in brackets):
 State layout (the paper's eq. (4), ``x = [theta, omega, x_rem]``): all rotor angles, all speeds,
 then ``e'_q`` and ``e'_d`` of every machine, then each exciter state group (``v_tr``, ``v_as``,
 ``v_r``, ``efd``, ``r_f``) over the exciters that have it, then the PSS groups (``pss_w``,
-``pss_l1``, ``pss_l2``). :class:`StateLayout` names every state and gives PST's order
+``pss_l1``, ``pss_l2``), then the governor groups (``tg_servo``, ``tg_lead``, ``tg_reheat``).
+:class:`StateLayout` names every state and gives PST's order
 (machine by machine) as a permutation.
 
 Everything is vectorized over machines and over a leading batch axis: ``x`` may be ``(n,)`` or
@@ -44,7 +62,7 @@ Everything is vectorized over machines and over a leading batch axis: ``x`` may 
 References
 ----------
 J. Chow and G. Rogers, *Power System Toolbox 3.0*, files ``mac_tra.m``, ``exc_dc12.m``,
-``pss.m``, ``red_ybus.m``.
+``pss.m``, ``tg.m``, ``red_ybus.m``.
 IEEE Std 421.5-1992, type DC1A excitation system.
 """
 
@@ -79,6 +97,7 @@ SAT_THRESHOLD_PU = 0.8
 _MACHINE_GROUPS = ("delta", "omega", "eq_prime", "ed_prime")
 _EXCITER_GROUPS = ("v_tr", "v_as", "v_r", "efd", "r_f")
 _PSS_GROUPS = ("pss_w", "pss_l1", "pss_l2")
+_GOVERNOR_GROUPS = ("tg_servo", "tg_lead", "tg_reheat")
 
 
 class ModelError(ValueError):
@@ -95,12 +114,13 @@ class StateLayout:
         State names, e.g. ``"delta_g1"``, ``"efd_g5"``, ``"pss_l2_g9"`` (``g`` + machine number).
     groups : dict of str to slice
         Slice of ``x`` of each state group (``delta``, ``omega``, ``eq_prime``, ``ed_prime``,
-        ``v_tr``, ``v_as``, ``v_r``, ``efd``, ``r_f``, ``pss_w``, ``pss_l1``, ``pss_l2``).
+        ``v_tr``, ``v_as``, ``v_r``, ``efd``, ``r_f``, ``pss_w``, ``pss_l1``, ``pss_l2``,
+        ``tg_servo``, ``tg_lead``, ``tg_reheat``); a group a model lacks is an empty slice.
     members : dict of str to ndarray of int
         Machine numbers that each group runs over (in order).
     pst_order : ndarray of int
         Permutation ``p`` such that ``x[p]`` is in PST's ``svm_mgen`` order (machine by machine:
-        machine states, then its exciter's, then its PSS's).
+        machine states, then its exciter's, then its PSS's, then its governor's).
     """
 
     names: tuple[str, ...]
@@ -165,6 +185,17 @@ class _Params:
     td2: FloatArray
     pss_max: FloatArray
     pss_min: FloatArray
+    # governors (length n_gov), gov_mac = machine position of each governor
+    gov_mac: IntArray
+    gov_ref: FloatArray  # P_ref, pu machine base
+    gov_inv_r: FloatArray  # 1/R
+    gov_wf: FloatArray
+    gov_max: FloatArray  # T_max
+    gov_ts: FloatArray
+    gov_tc: FloatArray
+    gov_t5: FloatArray
+    gov_a: FloatArray  # T_3 / T_c
+    gov_b: FloatArray  # T_4 / T_5
     # which exciters carry which optional states (positions into the exciter arrays)
     has: dict[str, IntArray] = field(default_factory=dict)
     every: dict[str, bool] = field(default_factory=dict)  # the group covers every exciter
@@ -188,7 +219,7 @@ def _real_sign(z: Array) -> FloatArray:
     return np.sign(np.real(z)).astype(np.float64)
 
 
-def _clip(z: Array, lo: Array, hi: Array) -> Array:
+def _clip(z: Array, lo: Array | float, hi: Array | float) -> Array:
     """``clip`` deciding on the real part, so that it is complex-step safe."""
     zr = np.real(z)
     return np.where(zr > np.real(hi), hi, np.where(zr < np.real(lo), lo, z))
@@ -214,7 +245,8 @@ class PowerSystemModel:
     x0 : ndarray
         The equilibrium state (``f(x0, 0, 0) = 0``).
     p_mech_pu : ndarray
-        Mechanical power of each machine (pu, machine base), constant.
+        Mechanical power of each machine at the operating point (pu, machine base): constant
+        for a machine without a governor, the governor's reference (at ``w_f = 1``) otherwise.
     v_ref_pu : ndarray
         Voltage reference of each exciter (pu).
     efd_fixed_pu : ndarray
@@ -224,6 +256,8 @@ class PowerSystemModel:
         Machine numbers with an exciter, in the order of ``u_vref``.
     pss_gens : tuple of int
         Machine numbers with a PSS.
+    governor_gens : tuple of int
+        Machine numbers with a turbine-governor.
     """
 
     case: Case
@@ -236,6 +270,7 @@ class PowerSystemModel:
     efd_fixed_pu: FloatArray
     exciter_gens: tuple[int, ...]
     pss_gens: tuple[int, ...]
+    governor_gens: tuple[int, ...]
     _p: _Params
 
     @property
@@ -252,6 +287,11 @@ class PowerSystemModel:
     def n_exc(self) -> int:
         """Number of exciters (= length of ``u_vref``)."""
         return len(self.exciter_gens)
+
+    @property
+    def n_gov(self) -> int:
+        """Number of turbine-governors."""
+        return len(self.governor_gens)
 
     def machine_quantities(
         self, x: ArrayLike, network: ReducedNetwork | None = None
@@ -315,8 +355,8 @@ class PowerSystemModel:
             Signal added to each exciter's voltage reference (pu); wide-area control enters here.
             Default 0.
         u_pm : array_like, shape (n_mac,) or (batch, n_mac), optional
-            Mechanical power added to each machine (pu, machine base); the paper's noise
-            ``eta`` enters here. Default 0.
+            Mechanical power added to each machine (pu, machine base), to the turbine's output
+            where a governor is present; the paper's noise ``eta`` enters here. Default 0.
         network : ReducedNetwork, optional
             The network to solve (for faults and line trips); default the pre-disturbance one.
 
@@ -334,7 +374,9 @@ class PowerSystemModel:
 
         omega, eqp, edp = xa[..., g["omega"]], xa[..., g["eq_prime"]], xa[..., g["ed_prime"]]
         efd_mac = self._field_voltage(xa, alg["v_term"], u_vref, dx)
-        pm = self.p_mech_pu if u_pm is None else self.p_mech_pu + np.asarray(u_pm)
+        pm = self._mechanical_power(xa, dx)
+        if u_pm is not None:
+            pm = pm + np.asarray(u_pm)
         e_isat = np.where(
             np.real(eqp) < SAT_THRESHOLD_PU, eqp, (p.sat[0] * eqp + p.sat[1]) * eqp + p.sat[2]
         )
@@ -343,6 +385,24 @@ class PowerSystemModel:
         dx[..., g["eq_prime"]] = (efd_mac - e_isat - (p.xd - p.xdp) * alg["i_d"]) / p.td0p
         dx[..., g["ed_prime"]] = (-edp + (p.xq - p.xqp) * alg["i_q"]) / p.tq0p
         return dx
+
+    def _mechanical_power(self, x: Array, dx: Array) -> Array:
+        """Mechanical power of every machine; governor derivatives written into ``dx``."""
+        if not self.governor_gens:
+            return self.p_mech_pu
+        p = self._p
+        g = self.layout.groups
+        servo, lead, reheat = x[..., g["tg_servo"]], x[..., g["tg_lead"]], x[..., g["tg_reheat"]]
+        omega = x[..., g["omega"]][..., p.gov_mac]
+        order = _clip(p.gov_ref + p.gov_inv_r * (p.gov_wf - omega), 0.0, p.gov_max)
+        y_gov = lead + p.gov_a * servo
+        dx[..., g["tg_servo"]] = (order - servo) / p.gov_ts
+        dx[..., g["tg_lead"]] = ((1.0 - p.gov_a) * servo - lead) / p.gov_tc
+        dx[..., g["tg_reheat"]] = ((1.0 - p.gov_b) * y_gov - reheat) / p.gov_t5
+        pm = np.empty(x.shape[:-1] + (self.n_mac,), dtype=dx.dtype)
+        pm[...] = self.p_mech_pu
+        pm[..., p.gov_mac] = reheat + p.gov_b * y_gov
+        return pm
 
     def _pss_output(self, x: Array, dx: Array) -> Array:
         """PSS outputs (one per PSS) and their state derivatives written into ``dx``."""
@@ -434,12 +494,17 @@ class PowerSystemModel:
 
 
 def _layout(
-    case: Case, has: dict[str, IntArray], exc_gens: IntArray, pss_gens: IntArray
+    case: Case,
+    has: dict[str, IntArray],
+    exc_gens: IntArray,
+    pss_gens: IntArray,
+    gov_gens: IntArray,
 ) -> StateLayout:
     mac_no = case.machine.number
     sizes: list[tuple[str, IntArray]] = [(name, mac_no) for name in _MACHINE_GROUPS]
     sizes += [(name, exc_gens[has[name]]) for name in _EXCITER_GROUPS]
     sizes += [(name, pss_gens) for name in _PSS_GROUPS]
+    sizes += [(name, gov_gens) for name in _GOVERNOR_GROUPS]
     groups: dict[str, slice] = {}
     members: dict[str, IntArray] = {}
     names: list[str] = []
@@ -449,9 +514,9 @@ def _layout(
         members[name] = np.asarray(gens, dtype=np.int64)
         names += [f"{name}_g{int(k)}" for k in gens]
         start += gens.size
-    # PST order: machine by machine, its machine states, exciter states, PSS states
+    # PST order: machine by machine, its machine states, exciter, PSS and governor states
     position = {int(k): i for i, k in enumerate(mac_no)}
-    all_groups = _MACHINE_GROUPS + _EXCITER_GROUPS + _PSS_GROUPS
+    all_groups = _MACHINE_GROUPS + _EXCITER_GROUPS + _PSS_GROUPS + _GOVERNOR_GROUPS
     mac_key = np.concatenate([[position[int(k)] for k in gens] for _, gens in sizes])
     group_key = np.concatenate([np.full(gens.size, all_groups.index(n)) for n, gens in sizes])
     pst_order = np.lexsort((group_key, mac_key)).astype(np.int64)
@@ -607,6 +672,43 @@ def reduced_network(
     return reduce_to_internal_nodes(y, case.bus_position(m.bus), y_mac)
 
 
+def _governor_params(case: Case, p_mech: FloatArray) -> tuple[IntArray, dict[str, FloatArray]]:
+    """Machine positions of the governors, their parameters and initial states (PST ``tg``,
+    flag 0); empty arrays without governors."""
+    gov = case.governor
+    names = ("ref", "inv_r", "wf", "max", "ts", "tc", "t5", "a", "b", "servo", "lead", "reheat")
+    if gov is None:
+        return np.zeros(0, dtype=np.int64), {k: np.zeros(0) for k in names}
+    mac = case.machine_position(gov.gen)
+    pm0 = p_mech[mac]
+    bad = np.flatnonzero((pm0 > gov.t_max_pu) | (pm0 < 0.0))
+    if bad.size:
+        raise ModelError(
+            f"governor: the mechanical power {pm0[bad].round(4).tolist()} pu (machine base) of "
+            f"generators {gov.gen[bad].tolist()} lies outside [0, T_max] "
+            f"({gov.t_max_pu[bad].tolist()}): the governor cannot hold the operating point"
+        )
+    a = gov.t3_s / gov.tc_s
+    b = gov.t4_s / gov.t5_s
+    servo = pm0.copy()
+    lead = (1.0 - a) * servo
+    values = (
+        pm0 - (gov.wf_pu - 1.0) * gov.inv_droop_pu,
+        gov.inv_droop_pu,
+        gov.wf_pu,
+        gov.t_max_pu,
+        gov.ts_s,
+        gov.tc_s,
+        gov.t5_s,
+        a,
+        b,
+        servo,
+        lead,
+        (1.0 - b) * (lead + a * servo),
+    )
+    return mac, dict(zip(names, values, strict=True))
+
+
 def _pss_gain(pss: PssData | None, form: str) -> FloatArray:
     """The gain the model runs with: the table's, or ``K / T_w`` for the legacy PST form."""
     if pss is None:
@@ -657,7 +759,9 @@ def build_model(
     ------
     ModelError
         For data this model does not support (subtransient machines, x'_q != x'_d, a PSS on a
-        machine without exciter) or an exciter whose initial V_R lies outside its limits.
+        machine without exciter), an exciter whose initial V_R lies outside its limits, or a
+        governed machine whose mechanical power lies outside ``[0, T_max]`` (PST ``tg``'s
+        check).
 
     Examples
     --------
@@ -699,7 +803,9 @@ def build_model(
     else:
         pss_exc = pss_mac = np.zeros(0, dtype=np.int64)
         pss_gens = np.zeros(0, dtype=np.int64)
-    layout = _layout(case, has, ex.gen, pss_gens)
+    gov_mac, gov = _governor_params(case, init["p_mech"])
+    gov_gens = case.governor.gen if case.governor is not None else np.zeros(0, dtype=np.int64)
+    layout = _layout(case, has, ex.gen, pss_gens, gov_gens)
     se_a, se_b = _exciter_saturation(case)
 
     # exciter initialisation (PST exc_dc12, flag 0)
@@ -746,6 +852,9 @@ def build_model(
         td2=pss.td2_s if pss is not None else np.zeros(0),
         pss_max=pss.v_max_pu if pss is not None else np.zeros(0),
         pss_min=pss.v_min_pu if pss is not None else np.zeros(0),
+        gov_mac=gov_mac, gov_ref=gov["ref"], gov_inv_r=gov["inv_r"], gov_wf=gov["wf"],
+        gov_max=gov["max"], gov_ts=gov["ts"], gov_tc=gov["tc"], gov_t5=gov["t5"],
+        gov_a=gov["a"], gov_b=gov["b"],
         has=has,
         every={k: v.size == case.n_exc for k, v in has.items()},
         kf_tf=ex.kf / ex.tf_s,
@@ -763,6 +872,9 @@ def build_model(
     x0[g["efd"]] = efd0[has["efd"]]
     x0[g["r_f"]] = efd0
     x0[g["pss_w"]] = 1.0
+    x0[g["tg_servo"]] = gov["servo"]
+    x0[g["tg_lead"]] = gov["lead"]
+    x0[g["tg_reheat"]] = gov["reheat"]
     for arr in (x0, init["p_mech"], v_ref, init["efd"]):
         arr.flags.writeable = False
     return PowerSystemModel(
@@ -776,5 +888,6 @@ def build_model(
         efd_fixed_pu=init["efd"],
         exciter_gens=tuple(int(k) for k in ex.gen),
         pss_gens=tuple(int(k) for k in pss_gens),
+        governor_gens=tuple(int(k) for k in gov_gens),
         _p=params,
     )
