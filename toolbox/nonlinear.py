@@ -36,7 +36,8 @@ control instants and switching times, each such piece divided into equal steps n
 Backends: ``"numba"`` (default) integrates whole control intervals inside a compiled kernel of the
 same right-hand side (``_rhs``, agreeing with ``model.f`` to rounding; it covers every exciter
 variant the model builds: with or without ``T_R``, ``T_B``, ``T_A``, ``T_E``, solid or bus fed,
-and the speed-input PSS); ``"numpy"`` steps with ``model.f`` itself, as a cross-check.
+the speed-input PSS and PST's turbine-governor ``tg``); ``"numpy"`` steps with ``model.f``
+itself, as a cross-check.
 
 The run stops early -- keeping everything computed up to then, the state at the stop included --
 when the state is non-finite, when a rotor angle separates from the reference machine's by more
@@ -270,12 +271,15 @@ def pmu_measurement(
 X_MAC, X_VTR, X_VAS, X_VR, X_EFD, X_RF = range(6)
 P_K, P_TW, P_TN1, P_TD1, P_TN2, P_TD2, P_MAX, P_MIN = range(8)
 Q_EXC, Q_MAC, Q_W, Q_L1, Q_L2 = range(5)
-D_NMAC, D_NEXC, D_NPSS, D_DELTA, D_OMEGA, D_EQP, D_EDP, D_SAT = range(8)
-#: Work rows: psi_re, psi_im, i_d, i_q, v_term, efd_mac, cur_re, cur_im, PSS output per exciter.
-_WORK_ROWS = 9
+G_REF, G_INVR, G_WF, G_MAX, G_TS, G_TC, G_T5, G_A, G_B = range(9)
+H_MAC, H_SERVO, H_LEAD, H_REHEAT = range(4)
+D_NMAC, D_NEXC, D_NPSS, D_DELTA, D_OMEGA, D_EQP, D_EDP, D_SAT, D_NGOV = range(9)
+#: Work rows: psi_re, psi_im, i_d, i_q, v_term, efd_mac, cur_re, cur_im, PSS output per exciter,
+#: mechanical power per machine.
+_WORK_ROWS = 10
 _KNOWN_GROUPS = frozenset(
     {"delta", "omega", "eq_prime", "ed_prime", "v_tr", "v_as", "v_r", "efd", "r_f"}
-    | {"pss_w", "pss_l1", "pss_l2"}
+    | {"pss_w", "pss_l1", "pss_l2", "tg_servo", "tg_lead", "tg_reheat"}
 )
 _SCHEMES = {"rk4": 0, "pst": 1}
 _OK, _NON_FINITE, _ANGLE = 0, 1, 2
@@ -293,6 +297,8 @@ class _Kernel:
     exc_idx: IntArray
     pss: FloatArray
     pss_idx: IntArray
+    gov: FloatArray
+    gov_idx: IntArray
     dims: IntArray
     omega_b: float
 
@@ -354,6 +360,16 @@ def _pack(model: PowerSystemModel) -> _Kernel:
         for row, group in ((Q_W, "pss_w"), (Q_L1, "pss_l1"), (Q_L2, "pss_l2")):
             pss_idx[row] = model.layout.groups[group].start + np.arange(n_pss)
     g = model.layout.groups
+    n_gov = model.n_gov
+    gov = np.zeros((9, n_gov))
+    gov_idx = np.zeros((4, n_gov), dtype=np.int64)
+    if n_gov:
+        gov[G_REF], gov[G_INVR], gov[G_WF], gov[G_MAX] = p.gov_ref, p.gov_inv_r, p.gov_wf, p.gov_max
+        gov[G_TS], gov[G_TC], gov[G_T5] = p.gov_ts, p.gov_tc, p.gov_t5
+        gov[G_A], gov[G_B] = p.gov_a, p.gov_b
+        gov_idx[H_MAC] = p.gov_mac
+        for row, group in ((H_SERVO, "tg_servo"), (H_LEAD, "tg_lead"), (H_REHEAT, "tg_reheat")):
+            gov_idx[row] = g[group].start + np.arange(n_gov)
     dims = np.array(
         [
             n_mac,
@@ -364,10 +380,11 @@ def _pack(model: PowerSystemModel) -> _Kernel:
             g["eq_prime"].start,
             g["ed_prime"].start,
             0 if p.saturation == "legacy" else 1,
+            n_gov,
         ],
         dtype=np.int64,
     )
-    return _Kernel(mac, exc, exc_idx, pss, pss_idx, dims, float(p.omega_b))
+    return _Kernel(mac, exc, exc_idx, pss, pss_idx, gov, gov_idx, dims, float(p.omega_b))
 
 
 @njit(cache=True, inline="always")
@@ -391,11 +408,13 @@ def _stator(
     dx: FloatArray,
     work: FloatArray,
 ) -> None:  # pragma: no cover - compiled
-    """Network solution ``I = Y_red psi``, stator algebra and the swing equations."""
+    """Network solution ``I = Y_red psi``, stator algebra and the swing equations (with the
+    mechanical powers in ``work[9]``, :func:`_governor_block`)."""
     n_mac = dims[D_NMAC]
     o_d, o_w, o_q, o_e = dims[D_DELTA], dims[D_OMEGA], dims[D_EQP], dims[D_EDP]
     psi_re, psi_im, i_d, i_q = work[0], work[1], work[2], work[3]
     v_term, efd_mac, cur_re, cur_im = work[4], work[5], work[6], work[7]
+    p_mech = work[9]
     for i in range(n_mac):
         s, c = math.sin(x[o_d + i]), math.cos(x[o_d + i])
         psi_re[i] = s * x[o_e + i] + c * x[o_q + i]
@@ -422,8 +441,35 @@ def _stator(
         t_elec = p_elec * pot + mac[M_RA, i] * (idd * idd + iqq * iqq)
         w = x[o_w + i] - 1.0
         dx[o_d + i] = omega_b * w
-        dx[o_w + i] = (mac[M_PM, i] + u_pm[i] - t_elec - mac[M_D0, i] * w) / mac[M_2H, i]
+        dx[o_w + i] = (p_mech[i] + u_pm[i] - t_elec - mac[M_D0, i] * w) / mac[M_2H, i]
         efd_mac[i] = mac[M_EFD, i]
+
+
+@njit(cache=True, inline="always")
+def _governor_block(
+    x: FloatArray,
+    gov: FloatArray,
+    gov_idx: IntArray,
+    mac: FloatArray,
+    dims: IntArray,
+    dx: FloatArray,
+    p_mech: FloatArray,
+) -> None:  # pragma: no cover - compiled
+    """PST's turbine-governor ``tg``: state derivatives, mechanical powers into ``p_mech``."""
+    for i in range(dims[D_NMAC]):
+        p_mech[i] = mac[M_PM, i]
+    o_w = dims[D_OMEGA]
+    for k in range(dims[D_NGOV]):
+        m = gov_idx[H_MAC, k]
+        servo, lead = x[gov_idx[H_SERVO, k]], x[gov_idx[H_LEAD, k]]
+        reheat = x[gov_idx[H_REHEAT, k]]
+        order = gov[G_REF, k] + gov[G_INVR, k] * (gov[G_WF, k] - x[o_w + m])
+        order = _clip(order, 0.0, gov[G_MAX, k])
+        y_gov = lead + gov[G_A, k] * servo
+        dx[gov_idx[H_SERVO, k]] = (order - servo) / gov[G_TS, k]
+        dx[gov_idx[H_LEAD, k]] = ((1.0 - gov[G_A, k]) * servo - lead) / gov[G_TC, k]
+        dx[gov_idx[H_REHEAT, k]] = ((1.0 - gov[G_B, k]) * y_gov - reheat) / gov[G_T5, k]
+        p_mech[m] = reheat + gov[G_B, k] * y_gov
 
 
 @njit(cache=True, inline="always")
@@ -534,6 +580,8 @@ def _rhs(
     exc_idx: IntArray,
     pss: FloatArray,
     pss_idx: IntArray,
+    gov: FloatArray,
+    gov_idx: IntArray,
     dims: IntArray,
     omega_b: float,
     dx: FloatArray,
@@ -545,6 +593,7 @@ def _rhs(
     ``reset_vr``: ``_PST_RESET`` sets a V_R state beyond its limits to the limit after its
     derivative is computed (PST ``exc_dc12``), ``_PROJECT`` before; ``_NO_RESET`` leaves ``x``.
     """
+    _governor_block(x, gov, gov_idx, mac, dims, dx, work[9])
     _stator(x, u_pm, G, B, mac, dims, omega_b, dx, work)
     err_pss = work[8]
     _pss_block(x, pss, pss_idx, dims, dx, err_pss)
@@ -592,6 +641,8 @@ def _advance(
     exc_idx: IntArray,
     pss: FloatArray,
     pss_idx: IntArray,
+    gov: FloatArray,
+    gov_idx: IntArray,
     dims: IntArray,
     omega_b: float,
     ref: int,
@@ -611,41 +662,41 @@ def _advance(
     o_d = dims[D_DELTA]
     for step in range(n_steps):
         if scheme == 0:
-            _rhs(x, u_vref, u_pm, G, B, mac, exc, exc_idx, pss, pss_idx, dims, omega_b, k1,
-                 work, reset_vr)  # fmt: skip
+            _rhs(x, u_vref, u_pm, G, B, mac, exc, exc_idx, pss, pss_idx, gov, gov_idx,
+                 dims, omega_b, k1, work, reset_vr)  # fmt: skip
             for j in range(n):
                 xt[j] = x[j] + 0.5 * h * k1[j]
-            _rhs(xt, u_vref, u_pm, G, B, mac, exc, exc_idx, pss, pss_idx, dims, omega_b, k2,
-                 work, _NO_RESET)  # fmt: skip
+            _rhs(xt, u_vref, u_pm, G, B, mac, exc, exc_idx, pss, pss_idx, gov, gov_idx,
+                 dims, omega_b, k2, work, _NO_RESET)  # fmt: skip
             for j in range(n):
                 xt[j] = x[j] + 0.5 * h * k2[j]
-            _rhs(xt, u_vref, u_pm, G, B, mac, exc, exc_idx, pss, pss_idx, dims, omega_b, k3,
-                 work, _NO_RESET)  # fmt: skip
+            _rhs(xt, u_vref, u_pm, G, B, mac, exc, exc_idx, pss, pss_idx, gov, gov_idx,
+                 dims, omega_b, k3, work, _NO_RESET)  # fmt: skip
             for j in range(n):
                 xt[j] = x[j] + h * k3[j]
-            _rhs(xt, u_vref, u_pm, G, B, mac, exc, exc_idx, pss, pss_idx, dims, omega_b, k4,
-                 work, _NO_RESET)  # fmt: skip
+            _rhs(xt, u_vref, u_pm, G, B, mac, exc, exc_idx, pss, pss_idx, gov, gov_idx,
+                 dims, omega_b, k4, work, _NO_RESET)  # fmt: skip
             for j in range(n):
                 x[j] = x[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
         else:
-            _rhs(x, u_vref, u_pm, G, B, mac, exc, exc_idx, pss, pss_idx, dims, omega_b, k1,
-                 work, reset_vr)  # fmt: skip
+            _rhs(x, u_vref, u_pm, G, B, mac, exc, exc_idx, pss, pss_idx, gov, gov_idx,
+                 dims, omega_b, k1, work, reset_vr)  # fmt: skip
             for j in range(n):
                 xt[j] = x[j] + h * k1[j]
             if step == n_steps - 1:
-                _rhs(xt, u_vref, u_pm, G_end, B_end, mac, exc, exc_idx, pss, pss_idx, dims,
-                     omega_b, k2, work, _NO_RESET)  # fmt: skip
+                _rhs(xt, u_vref, u_pm, G_end, B_end, mac, exc, exc_idx, pss, pss_idx, gov,
+                     gov_idx, dims, omega_b, k2, work, _NO_RESET)  # fmt: skip
             else:
-                _rhs(xt, u_vref, u_pm, G, B, mac, exc, exc_idx, pss, pss_idx, dims, omega_b, k2,
-                     work, _NO_RESET)  # fmt: skip
+                _rhs(xt, u_vref, u_pm, G, B, mac, exc, exc_idx, pss, pss_idx, gov, gov_idx,
+                     dims, omega_b, k2, work, _NO_RESET)  # fmt: skip
             for j in range(n):
                 x[j] = x[j] + h * (k1[j] + k2[j]) / 2.0
         status = _status(x, o_d, n_mac, ref, angle_limit)
         if status != 0:
             return status, step + 1
     if reset_vr != _NO_RESET:  # the recorded state gets the reset too
-        _rhs(x, u_vref, u_pm, G_end, B_end, mac, exc, exc_idx, pss, pss_idx, dims, omega_b, k1,
-             work, reset_vr)  # fmt: skip
+        _rhs(x, u_vref, u_pm, G_end, B_end, mac, exc, exc_idx, pss, pss_idx, gov, gov_idx,
+             dims, omega_b, k1, work, reset_vr)  # fmt: skip
     return 0, n_steps
 
 
@@ -675,8 +726,8 @@ def rhs_numba(
     up = np.zeros(model.n_mac) if u_pm is None else np.asarray(u_pm, dtype=np.float64)
     dx = np.zeros(model.n_states)
     work = np.empty((_WORK_ROWS, max(model.n_mac, model.n_exc, 1)))
-    _rhs(xa, uv, up, net.g, net.b, k.mac, k.exc, k.exc_idx, k.pss, k.pss_idx, k.dims, k.omega_b,
-         dx, work, _NO_RESET)  # fmt: skip
+    _rhs(xa, uv, up, net.g, net.b, k.mac, k.exc, k.exc_idx, k.pss, k.pss_idx, k.gov, k.gov_idx,
+         k.dims, k.omega_b, dx, work, _NO_RESET)  # fmt: skip
     return dx
 
 
@@ -706,7 +757,7 @@ class _NumbaStepper:
         k = self.k
         status, steps = _advance(x, n_steps, h, self.scheme, u_vref, u_pm, net.g, net.b,
                                  net_end.g, net_end.b, k.mac, k.exc, k.exc_idx, k.pss, k.pss_idx,
-                                 k.dims, k.omega_b, self.ref, self.angle_limit,
+                                 k.gov, k.gov_idx, k.dims, k.omega_b, self.ref, self.angle_limit,
                                  self.reset_vr)  # fmt: skip
         return int(status), int(steps)
 
