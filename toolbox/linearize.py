@@ -2,8 +2,8 @@
 
 ``dx/dt = A x + B_1 u + B_2 eta`` with ``u`` the exciter-reference inputs (``B_vref``, where the
 local PSS and the wide-area signal enter, eq. (5)) and ``eta`` the mechanical-power inputs
-(``B_pm``, where the paper's noise enters). The PMU outputs are the rotor angles (rad) and the
-speed deviations (pu): ``y = C x``.
+(``B_pm``, where the paper's noise enters; with a turbine-governor, added to the turbine's
+output). The PMU outputs are the rotor angles (rad) and the speed deviations (pu): ``y = C x``.
 
 Every column of the Jacobian is exact to machine precision: for an analytic ``f``,
 ``df/dx_j = Im f(x + i h e_j) / h`` with no subtractive cancellation, so ``h`` can be tiny
@@ -199,7 +199,9 @@ def linearize(
     -----
     With absolute angles the spectrum has a zero eigenvalue from the angle reference and,
     with zero damping ``D`` and no governors, a second one from the speed (a uniform speed
-    change does not change any power flow).
+    change does not change any power flow). Turbine-governors (``case.governor``) remove the
+    second one: their droop ties the common speed to the mechanical power. Their states are
+    part of ``A``, and ``B_pm`` adds to the turbines' output where a governor is present.
 
     Examples
     --------
