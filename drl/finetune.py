@@ -34,9 +34,10 @@ Output
     A folder that :func:`drl.policy.load_policy` reads like a stage-1 run (``config.json``: the
     stage-1 config with the limit, ``checkpoint.pt``), plus ``finetune.json`` (this stage's
     settings and where stage 1 came from) and ``nonlinear_curve.csv`` (one row per episode:
-    fault, return, rides through, ``P_bar`` against PSS only's on that fault, the running count
-    of lost faults). The checkpoint is written atomically every ``checkpoint_every`` episodes;
-    ``resume=True`` continues a run. The same seed gives the same curve.
+    fault, whether it was a retry of a lost fault, return, rides through, ``P_bar`` against PSS
+    only's on that fault, the running count of lost faults). The checkpoint is written
+    atomically every ``checkpoint_every`` episodes; ``resume=True`` continues a run. The same
+    seed gives the same curve.
 """
 
 from __future__ import annotations
@@ -86,7 +87,7 @@ FINETUNE_NAME = "finetune.json"
 #: The stage's learning curve in the output folder.
 NONLINEAR_CURVE_NAME = "nonlinear_curve.csv"
 #: Columns of :data:`NONLINEAR_CURVE_NAME`.
-CURVE_COLUMNS = ("episode", "scenario", "decisions", "reward", "rides_through", "p_bar",
+CURVE_COLUMNS = ("episode", "scenario", "retry", "decisions", "reward", "rides_through", "p_bar",
                  "p_bar_ratio", "shielded_share", "lost_count")  # fmt: skip
 _FORMAT = 1
 
@@ -118,6 +119,15 @@ class FinetuneConfig:
         Cost per remaining interval of an episode that loses synchronism (reward units).
     exploration_sigma : float
         Standard deviation of the Gaussian exploration on each decision.
+    shield_min_interarea_zeta : float or None
+        The shield's floor on the frozen inter-area damping in this stage and in the deployed
+        agent (None: stage 1's). Stage 1's floor (the H2 base's own damping) forbids turning
+        the wide-area speed feedback down, which is what a fault that leaves line 16–17 out
+        needs (with that line out every gain with speed columns loses synchronism, the angle
+        columns alone ride through); 0 keeps only the stability check on the design model.
+    retry_every : int
+        Every this many-th episode replays the oldest fault lost so far and not yet ridden
+        through again (the paper's retry of failed initial states, on faults); 0: never.
     updates_per_decision : int
         DDPG updates after an episode per decision it held.
     batch_size, buffer_size, learning_starts : int
@@ -137,6 +147,8 @@ class FinetuneConfig:
     p_scale: float = 1.0
     lost_step_cost: float = 3.0
     exploration_sigma: float = 0.15
+    shield_min_interarea_zeta: float | None = None
+    retry_every: int = 0
     updates_per_decision: int = 4
     batch_size: int = 128
     buffer_size: int = 20_000
@@ -165,6 +177,15 @@ class FinetuneConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and np.isfinite(value) and value > 0):
                 raise FinetuneError(f"{name}: expected a finite number > 0, got {value!r}")
+        floor = self.shield_min_interarea_zeta
+        if floor is not None and not (isinstance(floor, int | float) and 0 <= floor < 1):
+            raise FinetuneError(
+                f"shield_min_interarea_zeta: expected None or a value in [0, 1), got {floor!r}"
+            )
+        if isinstance(self.retry_every, bool) or not (
+            isinstance(self.retry_every, int) and self.retry_every >= 0
+        ):
+            raise FinetuneError(f"retry_every: expected an integer >= 0, got {self.retry_every!r}")
         sigma = self.exploration_sigma
         if not (isinstance(sigma, int | float) and np.isfinite(sigma) and sigma >= 0):
             raise FinetuneError(f"exploration_sigma: expected a finite number >= 0, got {sigma!r}")
@@ -328,6 +349,16 @@ class _Run:
     episodes_done: int = 0
     updates: int = 0
     order: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    retry: list[int] = field(default_factory=list)
+
+    def next_fault(self, count: int, retry_every: int) -> tuple[int, bool]:
+        """The index of the next fault (of ``count``) and whether it is a retry."""
+        if retry_every and self.retry and (self.episodes_done + 1) % retry_every == 0:
+            return self.retry.pop(0), True
+        if self.order.size == 0:
+            self.order = self.rng.permutation(count)
+        index, self.order = int(self.order[0]), self.order[1:]
+        return index, False
 
     def restore(self, state: dict[str, Any]) -> None:
         self.nets.load_state_dict(state["networks"])
@@ -337,6 +368,7 @@ class _Run:
         self.rows = json.loads(state["curve"])
         self.episodes_done, self.updates = int(state["episodes_done"]), int(state["updates"])
         self.order = np.asarray(state["order"], dtype=np.int64)
+        self.retry = [int(i) for i in state["retry"]]
 
     def checkpoint(self, out: Path, saved: TrainConfig, cfg: FinetuneConfig) -> None:
         """The stage's checkpoint, in the format :func:`drl.train.load_checkpoint` reads."""
@@ -353,6 +385,7 @@ class _Run:
             "rng_numpy": json.dumps(self.rng.bit_generator.state),
             "curve": json.dumps(self.rows),
             "order": [int(i) for i in self.order],
+            "retry": list(self.retry),
         }
         with atomic_path(out / CHECKPOINT_NAME) as tmp:
             torch.save(state, tmp)
@@ -460,6 +493,8 @@ def finetune(
     cfg = config or FinetuneConfig()
     train_cfg, state1 = _stage1(Path(stage1))
     env = replace(train_cfg.env, u_max_pu=cfg.u_max_pu)
+    if cfg.shield_min_interarea_zeta is not None:
+        env = replace(env, shield_min_interarea_zeta=cfg.shield_min_interarea_zeta)
     out = Path(out_dir)
     previous = _previous_run(out, cfg, resume)
     threads = torch.get_num_threads()
@@ -491,11 +526,13 @@ def finetune(
         atomic_write_text(out / FINETUNE_NAME, json.dumps(record, indent=2) + "\n")
         last = cfg.episodes if stop_after is None else min(int(stop_after), cfg.episodes)
         while run.episodes_done < last:
-            if run.order.size == 0:
-                run.order = run.rng.permutation(len(faults))
-            scenario, run.order = faults[int(run.order[0])], run.order[1:]
+            index, retried = run.next_fault(len(faults), cfg.retry_every)
+            scenario = faults[index]
             _episode(run, model, scenario, pss[scenario.name].cumulative_p, env, train_cfg, cfg,
                      evaluation)  # fmt: skip
+            run.rows[-1]["retry"] = retried
+            if not run.rows[-1]["rides_through"] and index not in run.retry:
+                run.retry.append(index)
             if run.episodes_done % cfg.checkpoint_every == 0 or run.episodes_done == last:
                 run.checkpoint(out, saved, cfg)
             if on_episode is not None:

@@ -19,6 +19,7 @@ from drl.finetune import (
     split_faults,
 )
 from drl.policy import SHIPPED_AGENT, SHIPPED_SCHEDULER, load_policy
+from drl.train import SCHEDULER_ZETA_FLOOR
 from toolbox.controllers import OutputLimit
 from toolbox.fault_family import FaultFamilyConfig, fault_family
 
@@ -55,6 +56,20 @@ def test_run_folder_is_a_deployable_agent(run: Path) -> None:
     assert (curve["decisions"] > 0).all() and np.isfinite(curve["reward"]).all()
     controller = load_policy(run, name="stage 2")
     assert isinstance(controller, OutputLimit) and controller.u_max_pu == QUICK.u_max_pu
+    saved = json.loads((run / "config.json").read_text())["env"]
+    assert saved["shield_min_interarea_zeta"] == SCHEDULER_ZETA_FLOOR  # stage 1's, kept
+    assert saved["u_max_pu"] == QUICK.u_max_pu
+
+
+def test_shield_floor_of_the_stage(tmp_path: Path) -> None:
+    finetune(SHIPPED_SCHEDULER, tmp_path, replace(QUICK, episodes=1, checkpoint_every=1,
+                                                  shield_min_interarea_zeta=0.0))  # fmt: skip
+    saved = json.loads((tmp_path / "config.json").read_text())["env"]
+    assert saved["shield_min_interarea_zeta"] == 0.0
+    controller = load_policy(tmp_path)
+    assert isinstance(controller, OutputLimit)
+    inner = controller.inner
+    assert inner.policy.shield.shield_min_interarea_zeta == 0.0  # type: ignore[attr-defined]
 
 
 def test_same_seed_same_curve_and_resume(run: Path, tmp_path: Path) -> None:
@@ -78,7 +93,29 @@ def test_stage1_must_be_a_shielded_scheduler(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(("field", "value"), [("episodes", 0), ("held_out_every", 1),
                                               ("u_max_pu", 0.0), ("exploration_sigma", -1.0),
-                                              ("p_scale", float("nan"))])  # fmt: skip
+                                              ("p_scale", float("nan")),
+                                              ("shield_min_interarea_zeta", 1.5),
+                                              ("retry_every", -1)])  # fmt: skip
 def test_config_errors_name_the_field(field: str, value: float) -> None:
     with pytest.raises(FinetuneError, match=field):
         FinetuneConfig(**{field: value})
+
+
+def test_lost_faults_are_retried_in_order() -> None:
+    from drl.ddpg import make_networks
+    from drl.finetune import _Run
+    from drl.replay import PrioritizedReplay
+
+    nets = make_networks(2, 1, hidden=2, actor_lr=1e-3, critic_lr=1e-3)
+    run = _Run(nets, PrioritizedReplay(4, obs_dim=2, act_dim=1), np.random.default_rng(0))
+    picks = []
+    for episode in range(8):
+        run.episodes_done = episode
+        if episode == 1:
+            run.retry.extend([7, 3])  # lost in episodes 0 and 1, say
+        picks.append(run.next_fault(10, retry_every=3))
+    retried = [index for index, again in picks if again]
+    assert retried == [7, 3] and [again for _, again in picks].count(True) == 2
+    assert all(picks[k][1] == (k in (2, 5)) for k in range(8))  # episodes 3 and 6 (1-based)
+    fresh = [index for index, again in picks if not again]
+    assert len(set(fresh)) == len(fresh)  # a permutation, without replacement
