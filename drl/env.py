@@ -105,6 +105,7 @@ from toolbox.linearize import LinearModel, linearize
 from toolbox.metrics import p_index
 from toolbox.modal import mode_table
 from toolbox.objective import JForm, electromechanical_eigenvalues
+from toolbox.operating_point import OperatingPointError, derive_case, parse_point
 from toolbox.pss import tuned_pss
 
 __all__ = [
@@ -116,6 +117,7 @@ __all__ = [
     "SafetyKind",
     "ScheduleKind",
     "NOISE_STREAM",
+    "POINT_STREAM",
     "BatchState",
     "EigenSource",
     "EnvConfig",
@@ -148,6 +150,8 @@ P_FLOOR = 1e-12
 ENV_ID = "iao/NewEngland-v0"
 #: Second word of the noise generator's seed, ``default_rng([episode_seed, NOISE_STREAM])``.
 NOISE_STREAM = 1
+#: Second word of the generator that draws an episode's operating point (``EnvConfig.points``).
+POINT_STREAM = 3
 
 EigenSource = Literal["dmd", "exact"]
 ModeSet = Literal["interarea", "electromechanical"]
@@ -292,6 +296,18 @@ class EnvConfig:
         exciter (pu of exciter reference; 0: none). The deployed controller applies the same
         limit (:func:`drl.policy.load_policy`). A base gain on a WADC channel brings the
         channel's own limit; with both, the smaller one holds.
+    points : tuple of str
+        Operating points of a training family (labels of
+        :func:`toolbox.operating_point.parse_point`: ``"nominal"``, ``"out16-21"``,
+        ``"load0p9"``, ``"load0p9+out16-21"``): each episode runs on the linear model of one of
+        them, drawn from its episode seed (:meth:`EnvSystem.episode_point`), from a ringdown
+        state of that model; the models are built once per process (about 1.3 s each) and
+        cached. Empty: the case itself. The local PSS stay as tuned at nominal; the J
+        reference and the shield's damping floor stay the case's own.
+    shield_on_points : bool
+        The shield also refuses a gain whose frozen closed loop is unstable on any of
+        ``points`` (a robust shield, in training and in the deployed agent; the damping floor
+        is checked on the case's own model only).
     """
 
     case: str = "new-england"
@@ -332,6 +348,8 @@ class EnvConfig:
     shield_min_interarea_zeta: float = 0.0
     hold_steps: int = 1
     u_max_pu: float = 0.0
+    points: tuple[str, ...] = ()
+    shield_on_points: bool = False
 
     def __post_init__(self) -> None:
         acts = tuple(self.actuated)
@@ -380,6 +398,7 @@ class EnvConfig:
                 f"got {self.max_steps}"
             )
         self._check_action_choices()
+        self._check_points()
         if self.eigen_source not in ("dmd", "exact"):
             raise EnvConfigError(
                 f"eigen_source: expected 'dmd' or 'exact', got {self.eigen_source!r}"
@@ -400,6 +419,26 @@ class EnvConfig:
             raise EnvConfigError(
                 f"dmd_rank: expected at most dmd_window - 1 = {self.dmd_window - 1}, "
                 f"got {self.dmd_rank}"
+            )
+
+    def _check_points(self) -> None:
+        points = tuple(self.points)
+        object.__setattr__(self, "points", points)
+        try:
+            labels = [parse_point(p).label() for p in points]
+        except OperatingPointError as err:
+            raise EnvConfigError(f"points: {err}") from err
+        if len(set(labels)) != len(labels):
+            raise EnvConfigError(f"points: expected distinct operating points, got {points}")
+        if self.shield_on_points and (self.safety != "shield" or not points):
+            raise EnvConfigError(
+                "shield_on_points: expected safety='shield' and a family of points, got "
+                f"safety={self.safety!r}, points={points}"
+            )
+        if points and self.eigen_source != "exact":
+            raise EnvConfigError(
+                f"points: a family of operating points needs eigen_source='exact', got "
+                f"{self.eigen_source!r}"
             )
 
     def _check_action_choices(self) -> None:
@@ -772,6 +811,10 @@ class EnvSystem:
     loop : LoopMatrices or None
         The loop the gain closes (the plant and, on a WADC channel, its washout); None: built
         from ``plant`` and ``b_act``, ``b_act_d`` (no channel).
+    family : tuple of LoopMatrices
+        The loops of ``config.points``, in order (empty without a family).
+    family_models : tuple of LinearModel
+        Their linear models (the ringdown states of an episode come from its point's).
     """
 
     config: EnvConfig
@@ -786,6 +829,8 @@ class EnvSystem:
     j_norm: float
     interarea_open_loop: complex = 0j
     loop: LoopMatrices | None = None
+    family: tuple[LoopMatrices, ...] = ()
+    family_models: tuple[LinearModel, ...] = ()
 
     def __post_init__(self) -> None:
         if self.loop is None:
@@ -804,11 +849,27 @@ class EnvSystem:
         """Number of machines."""
         return len(self.lin.machine_numbers)
 
+    def episode_point(self, episode_seed: int) -> int:
+        """Index into ``config.points`` of an episode's operating point, drawn from
+        ``default_rng([episode_seed, POINT_STREAM])`` (0 without a family)."""
+        if not self.family:
+            return 0
+        return int(np.random.default_rng([int(episode_seed), POINT_STREAM]).integers(
+            len(self.family)))  # fmt: skip
+
     def initial_state(self, episode_seed: int) -> FloatArray:
-        """The ringdown initial state of an episode seed (module docstring); the channel's
-        washout states, if any, start at zero (the deployed controller's reset)."""
-        x0 = ringdown_states(self.lin, count=1, seed=int(episode_seed))[0]
+        """The ringdown initial state of an episode seed (module docstring), from the linear
+        model of its operating point; the channel's washout states, if any, start at zero
+        (the deployed controller's reset)."""
+        lin = self.family_models[self.episode_point(episode_seed)] if self.family else self.lin
+        x0 = ringdown_states(lin, count=1, seed=int(episode_seed))[0]
         return np.concatenate([x0, np.zeros(self.closed.n_states - x0.size)])
+
+    def loops_of(self, points: IntArray) -> list[LoopMatrices]:
+        """The loop of each episode's point (the case's own without a family)."""
+        if not self.family:
+            return [self.closed] * len(points)
+        return [self.family[int(i)] for i in points]
 
     def j(self, closed: ArrayLike) -> float:
         """``J`` of closed-loop eigenvalues against :attr:`reference` (config's form, weights)."""
@@ -820,6 +881,14 @@ class EnvSystem:
 def _linear_model(case: str) -> LinearModel:
     """The relative-angle linear model of ``case`` with its tuned PSS (about 1.3 s, cached)."""
     return linearize(build_model(load_case(case), pss=tuned_pss(case)), relative_angles=True)
+
+
+@lru_cache(maxsize=64)
+def _point_model(case: str, label: str) -> LinearModel:
+    """The relative-angle linear model of an operating point of ``case`` (its PSS as tuned at
+    nominal; cached)."""
+    derived = derive_case(load_case(case), parse_point(label))
+    return linearize(build_model(derived, pss=tuned_pss(case)), relative_angles=True)
 
 
 @lru_cache(maxsize=16)
@@ -843,6 +912,7 @@ def build_system(config: EnvConfig) -> EnvSystem:
     """
     lin = _linear_model(config.case)
     plant = LinearPlant.from_model(lin, dt_s=config.dt_s)
+    models = tuple(_point_model(config.case, p) for p in config.points)
     cols = plant.actuator_columns(config.actuated)
     if config.modes == "interarea":
         ia = mode_table(lin).interarea()
@@ -876,6 +946,17 @@ def build_system(config: EnvConfig) -> EnvSystem:
         j_norm=float(j_open) if config.normalize_j else 1.0,
         interarea_open_loop=_interarea_eigenvalue(lin),
         loop=LoopMatrices.build(lin, plant, cols, actions.channel, config.u_max_pu or None),
+        family=tuple(
+            LoopMatrices.build(
+                m,
+                LinearPlant.from_model(m, dt_s=config.dt_s),
+                cols,
+                actions.channel,
+                config.u_max_pu or None,
+            )  # fmt: skip
+            for m in models
+        ),
+        family_models=models,
     )
 
 
@@ -906,6 +987,8 @@ class BatchState(NamedTuple):
         Steps taken in the episode.
     action : ndarray, shape (N, d)
         The last action taken (zeros before the first: the base gain).
+    point : ndarray of int, shape (N,)
+        Index of each episode's operating point in ``EnvConfig.points`` (zeros without).
     """
 
     x: FloatArray
@@ -914,6 +997,7 @@ class BatchState(NamedTuple):
     over: IntArray
     steps: IntArray
     action: FloatArray
+    point: IntArray
 
 
 class StepOutcome(NamedTuple):
@@ -944,20 +1028,28 @@ class StepOutcome(NamedTuple):
     max_real: FloatArray
 
 
-def initial_batch(system: EnvSystem, x0: ArrayLike) -> tuple[BatchState, FloatArray]:
-    """The state and first observation of episodes starting at ``x0`` (shape ``(N, n)``)."""
+def initial_batch(
+    system: EnvSystem, x0: ArrayLike, points: ArrayLike | None = None
+) -> tuple[BatchState, FloatArray]:
+    """The state and first observation of episodes starting at ``x0`` (shape ``(N, n)``) on the
+    operating points ``points`` (indices into ``EnvConfig.points``; default 0)."""
     x = np.array(x0, dtype=np.float64, ndmin=2)
     n = system.closed.n_states
     if x.ndim != 2 or x.shape[1] != n:
         raise ValueError(f"x0: expected shape (N, {n}), got {np.shape(x0)}")
-    obs = system.scaling.observation(x @ system.closed.c_y.T)
     count = x.shape[0]
+    pts = np.zeros(count, dtype=np.int64) if points is None else np.asarray(points, np.int64)
+    top = max(len(system.family), 1)
+    if pts.shape != (count,) or (pts.size and not (pts.min() >= 0 and pts.max() < top)):
+        raise ValueError(f"points: expected {count} indices in [0, {top}), got {pts}")
+    y = np.stack([x[i] @ loop.c_y.T for i, loop in enumerate(system.loops_of(pts))])
+    obs = system.scaling.observation(y)
     window = np.zeros((count, system.config.dmd_window, obs.shape[1]))
     window[:, -1] = obs
     ones = np.ones(count, dtype=np.int64)
     zeros = np.zeros(count, dtype=np.int64)
     last = np.zeros((count, system.actions.action_dim))
-    return BatchState(x, window, ones, zeros, zeros.copy(), last), obs
+    return BatchState(x, window, ones, zeros, zeros.copy(), last, pts), obs
 
 
 def _diverged(system: EnvSystem, x: FloatArray, y: FloatArray) -> BoolArray:
@@ -968,7 +1060,7 @@ def _diverged(system: EnvSystem, x: FloatArray, y: FloatArray) -> BoolArray:
 
 
 def _exact_spectrum(
-    system: EnvSystem, K: FloatArray, live: BoolArray
+    system: EnvSystem, K: FloatArray, live: BoolArray, points: IntArray | None = None
 ) -> tuple[FloatArray, BoolArray, list[ComplexArray | None]]:
     """``max Re`` of ``eig(A - B_1 K C)``, whether unstable, and the eigenvalues (live rows;
     on a WADC channel the loop with its washout, :class:`LoopMatrices`)."""
@@ -977,8 +1069,13 @@ def _exact_spectrum(
     eigs: list[ComplexArray | None] = [None] * count
     idx = np.flatnonzero(live)
     if idx.size:
-        loop = system.closed
-        a_cl = loop.a[None] - loop.b[None] @ K[idx] @ loop.c_gain[None]
+        if points is None:
+            loop = system.closed
+            a_cl = loop.a[None] - loop.b[None] @ K[idx] @ loop.c_gain[None]
+        else:
+            loops = system.loops_of(points[idx])
+            a_cl = np.stack([lp.a - lp.b @ K[i] @ lp.c_gain
+                             for i, lp in zip(idx, loops, strict=True)])  # fmt: skip
         lam = np.linalg.eigvals(a_cl)
         max_real[idx] = lam.real.max(axis=1)
         for k, i in enumerate(idx):
@@ -1020,7 +1117,10 @@ def shield_action(system: EnvSystem, action: FloatArray) -> tuple[FloatArray, Fl
 
     Each unsafe action (``max Re eig(A - B_1 K(a) C)`` above ``stability_tol_per_s``) is
     halved towards the base up to ``shield_halvings`` times, then replaced by the base
-    (``a = 0``).
+    (``a = 0``). Where the base itself is refused (possible with ``shield_on_points``: the
+    base design need not be stable on every point of the family), a scheduled action falls
+    back to the zero gain, the local PSS alone (``a = -1 / schedule_span``, reachable for a
+    span of at least 1), whatever the floor says of it.
 
     Returns
     -------
@@ -1040,13 +1140,20 @@ def shield_action(system: EnvSystem, action: FloatArray) -> tuple[FloatArray, Fl
         max_real[unsafe] = again
         idx = np.flatnonzero(unsafe)
         unsafe[idx[~bad]] = False
+    actions = system.actions
+    if unsafe.any() and actions.kind == "scheduled" and actions.span >= 1.0:
+        applied[unsafe] = -1.0 / actions.span  # K = 0: PSS only
+        max_real[unsafe] = _shield_check(system, applied[unsafe])[0]
     return applied, max_real
 
 
 def _shield_check(system: EnvSystem, action: FloatArray) -> tuple[FloatArray, BoolArray]:
-    """``max Re`` of the frozen gains of ``action`` and whether the shield refuses them."""
+    """``max Re`` of the frozen gains of ``action`` and whether the shield refuses them: unstable
+    on the case's model (or, with ``shield_on_points``, on any point of the family), or
+    damping the case's inter-area mode less than the floor."""
     live = np.ones(action.shape[0], dtype=bool)
-    max_real, unstable, eigs = _exact_spectrum(system, system.actions.gain(action), live)
+    gains = system.actions.gain(action)
+    max_real, unstable, eigs = _exact_spectrum(system, gains, live)
     floor = system.config.shield_min_interarea_zeta
     if floor > 0:
         target = system.interarea_open_loop
@@ -1054,6 +1161,12 @@ def _shield_check(system: EnvSystem, action: FloatArray) -> tuple[FloatArray, Bo
             assert lam is not None
             near = lam[int(np.argmin(np.abs(lam - target)))]
             unstable[i] |= -near.real / abs(near) < floor
+    if system.config.shield_on_points:
+        for k in range(len(system.family)):
+            points = np.full(action.shape[0], k, dtype=np.int64)
+            other, bad, _ = _exact_spectrum(system, gains, live, points)
+            max_real = np.maximum(max_real, other)
+            unstable |= bad
     return max_real, unstable
 
 
@@ -1080,6 +1193,45 @@ def unstable_penalty(config: EnvConfig, steps_before: ArrayLike) -> FloatArray:
     left = np.maximum(np.ceil((config.max_steps - k) / hold), 1.0)
     g = config.discount
     return np.asarray(hold * config.unstable_step_cost * (1.0 - g**left) / (1.0 - g))
+
+
+class _Stepper:
+    """The discrete loop of a batch of episodes: the case's own matrices, or each episode's
+    operating point's (stacked) with a family."""
+
+    def __init__(self, system: EnvSystem, points: IntArray) -> None:
+        self.loop = system.closed
+        self.batched = bool(system.family)
+        if self.batched:
+            loops = system.loops_of(points)
+            self.a_d = np.stack([lp.a_d for lp in loops])
+            self.b_d = np.stack([lp.b_d for lp in loops])
+            self.b_pm_d = np.stack([lp.b_pm_d for lp in loops])
+            self.c_y = np.stack([lp.c_y for lp in loops])
+            self.c_gain = np.stack([lp.c_gain for lp in loops])
+
+    def signal(self, gain: FloatArray, x: FloatArray) -> FloatArray:
+        """``u = -K z`` (limited)."""
+        if not self.batched:
+            return self.loop.signal(gain, x)
+        u = -np.einsum("npq,nq->np", gain, np.einsum("nqk,nk->nq", self.c_gain, x))
+        lim = self.loop.u_max_pu
+        return np.asarray(u if lim is None else np.clip(u, -lim, lim))
+
+    def step(self, x: FloatArray, u: FloatArray, eta: FloatArray) -> FloatArray:
+        """``x_{k+1} = A_d x_k + B_1d u_k + B_2d eta_k``."""
+        if not self.batched:
+            lp = self.loop
+            return np.asarray(x @ lp.a_d.T + u @ lp.b_d.T + eta @ lp.b_pm_d.T)
+        return np.asarray(np.einsum("nij,nj->ni", self.a_d, x)
+                          + np.einsum("nip,np->ni", self.b_d, u)
+                          + np.einsum("nik,nk->ni", self.b_pm_d, eta))  # fmt: skip
+
+    def measure(self, x: FloatArray) -> FloatArray:
+        """The PMU vector ``y``."""
+        if not self.batched:
+            return np.asarray(x @ self.loop.c_y.T)
+        return np.asarray(np.einsum("nmk,nk->nm", self.c_y, x))
 
 
 def advance(
@@ -1114,7 +1266,6 @@ def advance(
     an interval ends there (the later intervals of the hold add nothing).
     """
     cfg = system.config
-    loop = system.closed
     hold = cfg.hold_steps
     a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
     proposed = a
@@ -1134,10 +1285,10 @@ def advance(
     diverged = np.zeros(count, dtype=bool)
     shaped = np.zeros(count)
     obs = np.zeros((count, system.scaling.n_measurements))
+    plant = _Stepper(system, state.point)
     for h in range(hold):
-        u = loop.signal(K, x)
-        x = x @ loop.a_d.T + u @ loop.b_d.T + e[:, h] @ loop.b_pm_d.T
-        y_next = np.where(diverged[:, None], 0.0, x @ loop.c_y.T)
+        x = plant.step(x, plant.signal(K, x), e[:, h])
+        y_next = np.where(diverged[:, None], 0.0, plant.measure(x))
         diverged |= _diverged(system, x, y_next)
         y_seen = np.where(diverged[:, None], 0.0, y_next)
         obs = np.where(diverged[:, None], obs, system.scaling.observation(y_seen))
@@ -1146,8 +1297,8 @@ def advance(
         if cfg.reward == "p_index":
             shaped -= np.where(diverged, 0.0, p_index(y_seen, n_mac=system.n_mac) / cfg.p_scale)
     if cfg.reward == "p_decay":
-        p_start = p_index(state.x @ loop.c_y.T, n_mac=system.n_mac)
-        p_end = p_index(x @ loop.c_y.T, n_mac=system.n_mac)
+        p_start = p_index(plant.measure(state.x), n_mac=system.n_mac)
+        p_end = p_index(plant.measure(x), n_mac=system.n_mac)
         with np.errstate(divide="ignore", invalid="ignore"):
             decay = np.log(np.maximum(p_start, P_FLOOR) / np.maximum(p_end, P_FLOOR))
         shaped = np.where(diverged, 0.0, decay)
@@ -1158,7 +1309,8 @@ def advance(
         over = state.over
     elif cfg.eigen_source == "exact":
         checked = ~diverged & (decision % cfg.stability_check_every == 0)
-        max_real, unstable, eigs = _exact_spectrum(system, K, checked)
+        points = state.point if system.family else None
+        max_real, unstable, eigs = _exact_spectrum(system, K, checked, points)
         over = state.over
     else:
         full = (filled >= cfg.dmd_window) & ~diverged
@@ -1174,7 +1326,7 @@ def advance(
     reward = np.where(terminated, -unstable_penalty(cfg, state.steps), shaped)
     steps = state.steps + hold
     truncated = (steps >= cfg.max_steps) & ~terminated
-    new_state = BatchState(x, window, filled, over, steps, a)
+    new_state = BatchState(x, window, filled, over, steps, a, state.point)
     return new_state, StepOutcome(obs, reward, terminated, truncated, j, max_real)
 
 
@@ -1231,7 +1383,8 @@ class NewEnglandEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         """Start an episode; ``seed`` is the episode seed (module docstring)."""
         super().reset(seed=seed)
         episode_seed = int(seed) if seed is not None else int(self.np_random.integers(2**31 - 1))
-        state, obs = initial_batch(self.system, self.system.initial_state(episode_seed)[None])
+        x0 = self.system.initial_state(episode_seed)[None]
+        state, obs = initial_batch(self.system, x0, [self.system.episode_point(episode_seed)])
         self._episode = _Episode(state, noise_generator(episode_seed), episode_seed)
         return obs[0].astype(np.float32), {"episode_seed": episode_seed}
 

@@ -118,7 +118,11 @@ class FinetuneConfig:
     lost_step_cost : float
         Cost per remaining interval of an episode that loses synchronism (reward units).
     exploration_sigma : float
-        Standard deviation of the Gaussian exploration on each decision.
+        Standard deviation of the Gaussian exploration.
+    exploration : {"step", "episode"}
+        A fresh noise on each decision, or one noise vector drawn per episode and held (a
+        consistent change of the gain over a whole fault, e.g. the speed feedback turned down,
+        which per-decision noise of the same size does not explore).
     shield_min_interarea_zeta : float or None
         The shield's floor on the frozen inter-area damping in this stage and in the deployed
         agent (None: stage 1's). Stage 1's floor (the H2 base's own damping) forbids turning
@@ -142,14 +146,15 @@ class FinetuneConfig:
 
     family: FaultFamilyConfig = field(default_factory=FaultFamilyConfig)
     held_out_every: int = 2
-    episodes: int = 300
+    episodes: int = 400
     u_max_pu: float = 0.05
     p_scale: float = 1.0
     lost_step_cost: float = 3.0
-    exploration_sigma: float = 0.15
-    shield_min_interarea_zeta: float | None = None
-    retry_every: int = 0
-    updates_per_decision: int = 4
+    exploration_sigma: float = 0.3
+    exploration: str = "episode"
+    shield_min_interarea_zeta: float | None = 0.0
+    retry_every: int = 4
+    updates_per_decision: int = 2
     batch_size: int = 128
     buffer_size: int = 20_000
     learning_starts: int = 400
@@ -177,6 +182,10 @@ class FinetuneConfig:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and np.isfinite(value) and value > 0):
                 raise FinetuneError(f"{name}: expected a finite number > 0, got {value!r}")
+        if self.exploration not in ("step", "episode"):
+            raise FinetuneError(
+                f"exploration: expected 'step' or 'episode', got {self.exploration!r}"
+            )
         floor = self.shield_min_interarea_zeta
         if floor is not None and not (isinstance(floor, int | float) and 0 <= floor < 1):
             raise FinetuneError(
@@ -246,9 +255,9 @@ class _Explorer:
     exploration, shielded), holds the gain, limits the signal, and records its decisions."""
 
     def __init__(self, actor: Actor, env: EnvConfig, sigma: float, u_max_pu: float,
-                 rng: np.random.Generator) -> None:  # fmt: skip
+                 rng: np.random.Generator, held: FloatArray | None = None) -> None:  # fmt: skip
         self.actor, self.env, self.sigma, self.u_max = actor, env, float(sigma), float(u_max_pu)
-        self.rng = rng
+        self.rng, self.held = rng, held
         self.system = build_system(env)
         self.actions: ActionMap = self.system.actions
         self.obs: list[FloatArray] = []
@@ -270,7 +279,9 @@ class _Explorer:
             obs = self.actions.scaling.observation(yy)
             with torch.no_grad():
                 mu = self.actor(torch.as_tensor(obs, dtype=torch.float32)).double().numpy()
-            noisy = np.clip(mu + self.rng.normal(0.0, self.sigma, size=mu.shape), -1.0, 1.0)
+            noise = (self.held if self.held is not None
+                     else self.rng.normal(0.0, self.sigma, size=mu.shape))  # fmt: skip
+            noisy = np.clip(mu + noise, -1.0, 1.0)
             safe = shield_action(self.system, noisy[None])[0][0]
             self.obs.append(obs)
             self.proposed.append(noisy)
@@ -426,7 +437,10 @@ def _episode(
     env: EnvConfig, train_cfg: TrainConfig, cfg: FinetuneConfig, evaluation: EvaluationConfig,
 ) -> None:  # fmt: skip
     """One fault: act (explore, shield, limit), store the transitions, update, add the row."""
-    explorer = _Explorer(run.nets.actor, env, cfg.exploration_sigma, cfg.u_max_pu, run.rng)
+    held = None
+    if cfg.exploration == "episode":
+        held = run.rng.normal(0.0, cfg.exploration_sigma, size=run.nets.actor.out.out_features)
+    explorer = _Explorer(run.nets.actor, env, cfg.exploration_sigma, cfg.u_max_pu, run.rng, held)
     res = _evaluate(model, scenario, explorer, evaluation)
     m = res.metrics
     lost_step = None

@@ -254,6 +254,14 @@ SCHEDULER_ZETA_FLOOR = 0.1344
 #: the angle and one for the speed columns of each row of the H2 PMU design, chosen every 0.5 s,
 #: behind a shield that applies only frozen gains that are stable and damp the inter-area mode
 #: at least as much as the H2 design; the time-domain reward; see docs/scheduler.md).
+#: The operating points the ``robust-scheduler`` preset trains on and shields against: the
+#: nominal point and four N-1 outages and a load level at which the H2 PMU base is unstable
+#: (max Re +0.18, +0.03, +0.08, +0.06 and +1.07 1/s), none of them a point of the
+#: operating-points study (which holds them out: 14-15, 17-18, 16-17, 21-22, 4-14 out, load
+#: 0.95 and 1.05).
+ROBUST_POINTS: tuple[str, ...] = ("nominal", "out16-21", "out16-24", "out22-23", "out23-24",
+                                  "load0p9")  # fmt: skip
+
 PRESETS: dict[str, TrainConfig] = {
     "quick": TrainConfig(
         env=EnvConfig(max_steps=100, dmd_window=50),
@@ -293,6 +301,21 @@ PRESETS: dict[str, TrainConfig] = {
         updates_per_step=16,
     ),
 }
+#: ``robust-scheduler``: the scheduler's settings on a family of operating points (each episode
+#: on one of :data:`ROBUST_POINTS`), behind a shield that requires stability on all of them (no
+#: damping floor: the robust gains damp the nominal point less than the H2 design), with the
+#: signal limited to 0.05 pu as in the nonlinear stage; 1000 episodes.
+PRESETS["robust-scheduler"] = replace(
+    PRESETS["scheduler"],
+    env=replace(
+        PRESETS["scheduler"].env,
+        points=ROBUST_POINTS,
+        shield_on_points=True,
+        shield_min_interarea_zeta=0.0,
+        u_max_pu=0.05,
+    ),  # fmt: skip
+    episodes=1000,
+)
 
 
 def preset(name: str, *, seed: int = 0) -> TrainConfig:

@@ -117,7 +117,8 @@ class NewEnglandVecEnv:
         if len(seeds) != self.num_envs:
             raise ValueError(f"seeds: expected {self.num_envs} episode seeds, got {len(seeds)}")
         x0 = np.stack([self.system.initial_state(int(s)) for s in seeds])
-        self._state, obs = initial_batch(self.system, x0)
+        points = [self.system.episode_point(int(s)) for s in seeds]
+        self._state, obs = initial_batch(self.system, x0, points)
         self._noise = [noise_generator(int(s)) for s in seeds]
         self._running[:] = True
         self._obs = obs

@@ -26,7 +26,7 @@ from toolbox.fault_family import FaultFamilyConfig, fault_family
 #: 4 training faults (both ends of 3-4 and 16-17 ... minus the held-out ones), 4 s each.
 QUICK = FinetuneConfig(family=FaultFamilyConfig.quick(), episodes=4, learning_starts=8,
                        batch_size=8, updates_per_decision=1, checkpoint_every=2,
-                       seed=5)  # fmt: skip
+                       shield_min_interarea_zeta=None, seed=5)  # fmt: skip
 
 
 @pytest.fixture(scope="module")

@@ -225,3 +225,20 @@ def test_write_case_round_trip(ne_case: Case, tmp_path: Path) -> None:
     assert load_case(folder) == with_pss
     write_case(derived, folder)  # a case without PSS removes the stale pss.csv
     assert load_case(folder).pss is None
+
+
+@pytest.mark.parametrize("label", ["nominal", "load0p95", "out16-17", "load1p05+out16-17",
+                                   "load1p05@3,4+out16-17+out21-22", "load0p9+out16-21"])  # fmt: skip
+def test_parse_point_inverts_the_label(label: str) -> None:
+    from toolbox.operating_point import parse_point
+
+    point = parse_point(label)
+    assert point.label() == point.name == label
+
+
+@pytest.mark.parametrize("label", ["", "foo", "out16", "load+out1-2", "out1-2+load0p9"])
+def test_parse_point_errors(label: str) -> None:
+    from toolbox.operating_point import OperatingPointError, parse_point
+
+    with pytest.raises(OperatingPointError):
+        parse_point(label)

@@ -55,6 +55,7 @@ __all__ = [
     "format_line",
     "operating_point_family",
     "parse_line",
+    "parse_point",
     "remove_lines",
     "scale_load",
     "solve_operating_point",
@@ -351,6 +352,44 @@ class OperatingPoint:
             "load_buses": None if self.load_buses is None else list(self.load_buses),
             "outages": [format_line(line) for line in self.outages],
         }
+
+
+_LOAD_RE = re.compile(r"^load(\d+(?:p\d+)?(?:e-?\d+)?)(?:@([\d,]+))?$")
+
+
+def parse_point(label: str) -> OperatingPoint:
+    """The :class:`OperatingPoint` of a canonical label (the inverse of
+    :meth:`OperatingPoint.label`): ``"nominal"``, ``"load0p95"``, ``"out16-17"``,
+    ``"load1p05@3,4+out16-17+out21-22"``.
+
+    Raises
+    ------
+    OperatingPointError
+        If ``label`` is not such a label (the message names the part that is not).
+
+    Examples
+    --------
+    >>> parse_point("load0p9+out16-21")
+    OperatingPoint(name='load0p9+out16-21', load_scale=0.9, load_buses=None, outages=((16, 21),))
+    """
+    if not isinstance(label, str) or not label.strip():
+        raise OperatingPointError(f"point: expected a label such as 'out16-17', got {label!r}")
+    if label.strip() == "nominal":
+        return OperatingPoint()
+    scale, buses, outages = 1.0, None, []
+    for k, part in enumerate(label.strip().split("+")):
+        load = _LOAD_RE.match(part)
+        if load is not None and k == 0:
+            scale = float(load.group(1).replace("p", "."))
+            buses = tuple(int(b) for b in load.group(2).split(",")) if load.group(2) else None
+        elif part.startswith("out"):
+            outages.append(parse_line(part[3:]))
+        else:
+            raise OperatingPointError(
+                f"point: {part!r} of {label!r} is neither 'load<S>[@buses]' (once, first) nor "
+                "'out<A>-<B>'"
+            )
+    return OperatingPoint(load_scale=scale, load_buses=buses, outages=tuple(outages))
 
 
 def derive_case(case: Case, point: OperatingPoint) -> Case:

@@ -1,0 +1,89 @@
+"""The environment on a family of operating points, and the shield that checks all of them."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from drl.env import (
+    DEFAULT_BASE_GAIN,
+    EnvConfig,
+    EnvConfigError,
+    advance,
+    build_system,
+    initial_batch,
+    shield_action,
+)
+from toolbox.closedloop import evaluate_linear, ringdown_states
+from toolbox.controllers import load_static_gain
+from toolbox.dynamic import lti_spectrum
+
+#: The H2 base is stable at nominal and unstable with line 16-21 out (max Re +0.18 1/s).
+FAMILY = EnvConfig(action="scheduled", schedule="rows-split", schedule_span=1.0,
+                   eigen_source="exact", reward="p_index", noise_sigma=0.0, hold_steps=25,
+                   p_scale=1.0, points=("nominal", "out16-21"))  # fmt: skip
+
+
+def test_episode_points_and_states_come_from_the_family() -> None:
+    system = build_system(FAMILY)
+    assert len(system.family) == len(system.family_models) == 2
+    drawn = [system.episode_point(s) for s in range(40)]
+    assert set(drawn) == {0, 1} and drawn == [system.episode_point(s) for s in range(40)]
+    seed = drawn.index(1)
+    want = ringdown_states(system.family_models[1], count=1, seed=seed)[0]
+    np.testing.assert_array_equal(system.initial_state(seed), want)
+    plain = build_system(replace(FAMILY, points=()))
+    assert plain.episode_point(seed) == 0 and not plain.family
+
+
+def test_each_episode_runs_on_its_points_model() -> None:
+    """a = 0 on a batch of two episodes, one per point: each one's P is the evaluator's with
+    the base gain on that point's model (the instability check is relaxed so that the
+    unstable episode runs its 10 s)."""
+    system = build_system(replace(FAMILY, stability_tol_per_s=1.0))
+    x0 = np.stack([system.initial_state(s) for s in (3, 3)])
+    state, _ = initial_batch(system, x0, [0, 1])
+    total = np.zeros(2)
+    for _ in range(FAMILY.max_steps // FAMILY.hold_steps):
+        state, out = advance(system, state, np.zeros((2, 8)), np.zeros((2, 25, 10)))
+        total -= out.reward
+    base = load_static_gain(DEFAULT_BASE_GAIN)
+    for k in (0, 1):
+        res = evaluate_linear(system.family_models[k], x0[k], base)
+        assert total[k] == pytest.approx(float(res.p_index[1:].sum()), rel=1e-9)
+    assert total[1] > 2 * total[0]  # the base is unstable with 16-21 out: the swing grows
+    with pytest.raises(ValueError, match="points"):
+        initial_batch(system, x0, [0, 2])
+
+
+def test_robust_shield_refuses_what_any_point_cannot_take() -> None:
+    base = load_static_gain(DEFAULT_BASE_GAIN)
+    system = build_system(replace(FAMILY, safety="shield", shield_on_points=True))
+    nominal = build_system(replace(FAMILY, safety="shield"))
+    zero = np.zeros((1, 8))
+    # the nominal shield keeps the base; the robust one cannot, and falls back to K = 0
+    assert np.array_equal(shield_action(nominal, zero)[0], zero)
+    applied, max_real = shield_action(system, zero)
+    np.testing.assert_array_equal(applied, -np.ones((1, 8)))
+    assert np.abs(system.actions.gain(applied)).max() == 0.0 and max_real[0] < 1e-6
+    # half the base is stable on both points (max Re -0.055 and -0.058): the robust shield
+    # keeps it as proposed
+    half = np.full((1, 8), -0.5)
+    kept, _ = shield_action(system, half)
+    np.testing.assert_array_equal(kept, half)
+    k = system.actions.gain(kept)[0]
+    for model in system.family_models:
+        assert lti_spectrum(model, replace(base, K=k)).max_real < 0
+
+
+@pytest.mark.parametrize(("changes", "match"), [
+    ({"points": ("nominal", "nominal")}, "distinct"),
+    ({"points": ("out99-98x",)}, "points"),
+    ({"points": ("nominal",), "eigen_source": "dmd"}, "eigen_source"),
+    ({"shield_on_points": True}, "shield_on_points"),
+])  # fmt: skip
+def test_point_errors(changes: dict[str, object], match: str) -> None:
+    with pytest.raises(EnvConfigError, match=match):
+        replace(FAMILY, **changes)
