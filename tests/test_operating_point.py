@@ -227,8 +227,11 @@ def test_write_case_round_trip(ne_case: Case, tmp_path: Path) -> None:
     assert load_case(folder).pss is None
 
 
-@pytest.mark.parametrize("label", ["nominal", "load0p95", "out16-17", "load1p05+out16-17",
-                                   "load1p05@3,4+out16-17+out21-22", "load0p9+out16-21"])  # fmt: skip
+LABELS = ["nominal", "load0p95", "out16-17", "load1p05+out16-17",
+          "load1p05@3,4+out16-17+out21-22", "load0p9+out16-21"]  # fmt: skip
+
+
+@pytest.mark.parametrize("label", LABELS)
 def test_parse_point_inverts_the_label(label: str) -> None:
     from toolbox.operating_point import parse_point
 
