@@ -8,12 +8,19 @@ the new point, and :class:`MeasurementReference` is the measurement about which 
 (:func:`toolbox.closedloop.evaluate_nonlinear`, ``EvaluationConfig.reference``) measures P(t),
 the settling time and the SCS's P.
 
-**The common mode.** The model has no governors and ``D = 0``, and the reduced network does
-not depend on frequency, so a uniform change of speed is neutral: every machine may run at the
-same speed ``1 + w_c`` for ever, its rotor angles turning together, and a change of the network
-may leave a power imbalance ``sum (P_m - T_e)`` that nothing restores, so that the common speed
-keeps changing at a constant rate ``a``. The post-disturbance "equilibrium" is therefore the
-*relative* equilibrium: the steady motion in which
+**The common mode: free or restored.** The reduced network does not depend on frequency, so
+what fixes the common speed of the machines is only what acts on the speed itself: the
+turbine-governors' droop (``p_m = p_ref - (omega - 1) / R``) and the damping ``D (omega - 1)``
+of the swing equation. :func:`common_speed_restored` says whether the model has either (a
+governor with ``1/R > 0`` or a machine with ``D != 0``); the post-disturbance point then takes
+one of two forms.
+
+*Free common speed* (no governor with droop, ``D = 0``: the packaged ``new-england``). A
+uniform change of speed is neutral: every machine may run at the same speed ``1 + w_c`` for
+ever, its rotor angles turning together, and a change of the network may leave a power
+imbalance ``sum (P_m - T_e)`` that nothing restores, so that the common speed keeps changing
+at a constant rate ``a``. The post-disturbance "equilibrium" is then the *relative*
+equilibrium (:func:`relative_equilibrium`): the steady motion in which
 
 * every machine has the same speed (``omega_i = 1``, i.e. ``w_c = 0``, is taken: the common
   speed is not determined by the network and no metric depends on it) and the same
@@ -24,17 +31,41 @@ keeps changing at a constant rate ``a``. The post-disturbance "equilibrium" is t
 
 That is ``f(x) = a e`` on every equation but the rotor angles', with ``e`` one on the speeds
 and the washout states: ``n - n_mac`` equations in the ``n - n_mac - 1`` states that are not
-speeds or the reference angle, plus ``a``. It is solved by Newton's method with a
-finite-difference Jacobian from the pre-disturbance point, and, if that fails, from the end of
-a run of the plant through the scenario (``fallback_t_end_s``). ``a`` is reported
+speeds or the reference angle, plus ``a``. ``a`` is reported
 (:attr:`PostDisturbanceEquilibrium.acceleration_pu_s`); it is zero when the disturbance leaves
 the power balance unchanged.
+
+*Restored common speed* (governors with droop, or ``D != 0``: ``new-england-governors``,
+``two-area``). The imbalance is taken up by the droop and the damping, and the plant comes to a
+true equilibrium at a constant common speed offset ``w_c`` (:func:`speed_offset_equilibrium`):
+
+* every machine runs at ``omega_i = 1 + w_c`` (``w_c``, one unknown, solved for with the
+  states); in the synchronous frame every rotor angle then turns at ``omega_b w_c``, together,
+  so the angles relative to the reference machine are constant (``x`` holds the reference
+  machine's angle at its pre-disturbance value);
+* every other derivative is zero (the washout states sit at ``1 + w_c``, their output zero; each
+  governor's servo, lead-lag and reheater states at its order ``P_ref - (w_c + 1 - w_f) / R``).
+
+That is ``f(x) = 0`` on every equation but the rotor angles': ``n - n_mac`` equations in the
+``n - n_mac - 1`` states that are not speeds or the reference angle, plus ``w_c``. For a single
+governed machine on its own load this is the droop, ``w_c = -R dP`` (with ``D = 0``); in
+general ``sum_i (dP_m,i - D_i w_c) = sum_i dT_e,i`` over the machines, the governors sharing
+the imbalance by their ``1/R``. ``w_c`` is reported
+(:attr:`PostDisturbanceEquilibrium.speed_offset_pu`), and the acceleration is then 0.
+
+Both are solved by Newton's method with a finite-difference Jacobian from the
+pre-disturbance point, and, if that fails, from the end of a run of the plant through the
+scenario (``fallback_t_end_s``).
 
 The metrics treat the common mode as follows: P(t) removes the mean speed before it squares
 the speeds (:mod:`toolbox.metrics`), so neither the common speed nor its drift enters P, with
 either reference; the angles in P and the inter-area angle of the settling time are relative to
-the reference machine, unaffected too; the peak ``|d omega|`` of the tables is the absolute
-speed deviation (the common mode included).
+the reference machine, unaffected too; the peak ``|d omega|`` of the tables is the speed
+deviation about the reference's speeds (the common mode included). Those are zero for a free
+common speed, so the peak is then the absolute deviation; with a restored common speed the
+reference ``y`` holds the offset ``w_c`` on every speed (``y - y_ref`` goes to zero as the plant
+settles), so the peak is taken from ``1 + w_c`` (``w_c`` is 3.7e-5 pu for the paper fault on
+``new-england-governors``, against a peak of 2e-2 pu).
 
 The wide-area signal is zero at this point (``u_vref = 0``): it is the plant's own
 post-disturbance equilibrium, the same for every controller, so that P about it compares
@@ -45,6 +76,7 @@ feedback answering the new angles, pays for that offset in P).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -63,15 +95,17 @@ __all__ = [
     "MeasurementReference",
     "PostDisturbanceEquilibrium",
     "ReferencedSwitching",
+    "common_speed_restored",
     "measurement_reference",
     "post_disturbance_equilibrium",
     "referenced_controller",
     "relative_equilibrium",
+    "speed_offset_equilibrium",
 ]
 
 FloatArray = NDArray[np.float64]
 
-#: Newton stops when the largest residual of ``f(x) - a e`` is below this.
+#: Newton stops when the largest residual of ``f(x) - a e`` (or ``f(x)``) is below this.
 RESIDUAL_TOL = 1e-9
 #: Finite-difference step of the Jacobian (relative to ``max(1, |z|)``).
 FD_STEP = 1e-7
@@ -83,18 +117,20 @@ class EquilibriumError(RuntimeError):
 
 @dataclass(frozen=True)
 class PostDisturbanceEquilibrium:
-    """The relative equilibrium on the network a scenario leaves in force (module docstring).
+    """The equilibrium on the network a scenario leaves in force (module docstring): the
+    relative equilibrium of a free common speed, or the equilibrium at a common speed offset.
 
     Attributes
     ----------
     x : ndarray, shape (n,)
-        State (model layout); every speed 1 and generator 10's angle at its pre-disturbance
-        value, so that the measurement's angles are relative.
+        State (model layout); every speed ``1 + speed_offset_pu`` and the reference machine's
+        angle at its pre-disturbance value, so that the measurement's angles are relative.
     y : ndarray, shape (2 n_mac - 1,)
         Its PMU measurement (:func:`toolbox.nonlinear.pmu_measurement`): the relative-angle
-        shifts from the pre-disturbance point (rad) and zero speeds.
+        shifts from the pre-disturbance point (rad) and the speeds (``speed_offset_pu`` each).
     acceleration_pu_s : float
-        Common acceleration ``a`` of the speeds (pu/s); 0 without a power imbalance.
+        Common acceleration ``a`` of the speeds (pu/s) of a free common speed; 0 without a
+        power imbalance, and 0 where the common speed is restored.
     residual : float
         Largest ``|f(x) - a e|`` over the equations solved.
     iterations : int
@@ -104,6 +140,9 @@ class PostDisturbanceEquilibrium:
         describes them).
     t_from_s : float
         Time of the first event of the scenario (s): the reference applies from then on.
+    speed_offset_pu : float
+        Common speed offset ``w_c`` (pu) where the governors' droop or the damping restore the
+        common speed (:func:`common_speed_restored`); 0 where the common speed is free.
     """
 
     x: FloatArray
@@ -113,6 +152,37 @@ class PostDisturbanceEquilibrium:
     iterations: int
     network: str
     t_from_s: float
+    speed_offset_pu: float = 0.0
+
+
+def common_speed_restored(model: PowerSystemModel) -> bool:
+    """Whether anything in ``model`` acts on the common speed (module docstring).
+
+    Parameters
+    ----------
+    model : PowerSystemModel
+        The model.
+
+    Returns
+    -------
+    bool
+        ``True`` when a turbine-governor has a droop (``1/R > 0``) or a machine has a damping
+        ``D != 0``: the post-disturbance point is then a true equilibrium at a common speed
+        offset (:func:`speed_offset_equilibrium`); ``False`` when the common speed is free
+        and may drift (:func:`relative_equilibrium`).
+
+    Examples
+    --------
+    >>> from toolbox.case import load_case
+    >>> from toolbox.dynamics import build_model
+    >>> common_speed_restored(build_model(load_case("new-england")))
+    False
+    >>> common_speed_restored(build_model(load_case("new-england-governors")))
+    True
+    """
+    gov = model.case.governor
+    droop = gov is not None and bool(np.any(np.asarray(gov.inv_droop_pu) > 0.0))
+    return droop or bool(np.any(np.asarray(model.case.machine.d0_pu) != 0.0))
 
 
 def _index_sets(model: PowerSystemModel, ref: int) -> tuple[FloatArray, Any, Any]:
@@ -128,6 +198,41 @@ def _index_sets(model: PowerSystemModel, ref: int) -> tuple[FloatArray, Any, Any
     return e, unknown, equations
 
 
+def _newton(
+    residual: Callable[[FloatArray], FloatArray],
+    z: FloatArray,
+    *,
+    max_iterations: int,
+    tol: float,
+    what: str,
+) -> tuple[FloatArray, float, int]:
+    """Newton's method on ``residual(Z) = 0`` (rows of ``Z`` evaluated at once) from ``z``,
+    with a central finite-difference Jacobian; returns ``z``, the residual and the iterations.
+    """
+    r = residual(z[None, :])[0]
+    worst = float(np.abs(r).max())
+    for it in range(max_iterations + 1):
+        if worst < tol:
+            return z, worst, it
+        if it == max_iterations or not math.isfinite(worst):
+            break
+        h = FD_STEP * np.maximum(1.0, np.abs(z))
+        plus = z[None, :] + np.diag(h)
+        minus = z[None, :] - np.diag(h)
+        jac = ((residual(plus) - residual(minus)) / (2.0 * h[:, None])).T
+        try:
+            step = np.linalg.solve(jac, -r)
+        except np.linalg.LinAlgError:
+            break
+        z = z + step
+        r = residual(z[None, :])[0]
+        worst = float(np.abs(r).max()) if np.all(np.isfinite(r)) else math.inf
+    raise EquilibriumError(
+        f"network: Newton's method did not find the {what} (largest residual "
+        f"{worst:.3g} after {it} iterations, expected below {tol:g})"
+    )
+
+
 def relative_equilibrium(
     model: PowerSystemModel,
     network: ReducedNetwork,
@@ -138,6 +243,9 @@ def relative_equilibrium(
     tol: float = RESIDUAL_TOL,
 ) -> tuple[FloatArray, float, float, int]:
     """The relative equilibrium of ``model`` on ``network`` (module docstring), by Newton.
+
+    For a model whose common speed is free (:func:`common_speed_restored` is ``False``): the
+    steady motion at a common acceleration ``a``, ``f(x) = a e``.
 
     Parameters
     ----------
@@ -163,14 +271,22 @@ def relative_equilibrium(
 
     Raises
     ------
+    ValueError
+        When the model restores the common speed (governors with droop, ``D != 0``): its
+        post-disturbance point is :func:`speed_offset_equilibrium`'s.
     EquilibriumError
         When Newton does not reach ``tol`` (non-finite or singular steps included).
     """
+    if common_speed_restored(model):
+        raise ValueError(
+            "model: its governors (droop) or damping D restore the common speed, so it has no "
+            "drifting relative equilibrium; expected a model without them "
+            "(speed_offset_equilibrium solves this one)"
+        )
     ref = [int(k) for k in model.case.machine.number].index(reference_gen)
     e, unknown, equations = _index_sets(model, ref)
     x = np.array(model.x0 if x_guess is None else x_guess, dtype=np.float64)
     x[model.layout.groups["omega"]] = 1.0
-    z = np.concatenate([x[unknown], [0.0]])
 
     def residual(zz: FloatArray) -> FloatArray:
         xx = np.repeat(x[None, :], zz.shape[0], axis=0)
@@ -178,29 +294,97 @@ def relative_equilibrium(
         f = np.asarray(model.f(xx, network=network), dtype=np.float64)
         return (f - zz[:, -1:] * e[None, :])[:, equations]
 
-    r = residual(z[None, :])[0]
-    worst = float(np.abs(r).max())
-    for it in range(max_iterations + 1):
-        if worst < tol:
-            x[unknown] = z[:-1]
-            return x, float(z[-1]), worst, it
-        if it == max_iterations or not math.isfinite(worst):
-            break
-        h = FD_STEP * np.maximum(1.0, np.abs(z))
-        plus = z[None, :] + np.diag(h)
-        minus = z[None, :] - np.diag(h)
-        jac = ((residual(plus) - residual(minus)) / (2.0 * h[:, None])).T
-        try:
-            step = np.linalg.solve(jac, -r)
-        except np.linalg.LinAlgError:
-            break
-        z = z + step
-        r = residual(z[None, :])[0]
-        worst = float(np.abs(r).max()) if np.all(np.isfinite(r)) else math.inf
-    raise EquilibriumError(
-        f"network: Newton's method did not find the relative equilibrium (largest residual "
-        f"{worst:.3g} after {it} iterations, expected below {tol:g})"
-    )
+    z, worst, it = _newton(residual, np.concatenate([x[unknown], [0.0]]),
+                           max_iterations=max_iterations, tol=tol,
+                           what="relative equilibrium")  # fmt: skip
+    x[unknown] = z[:-1]
+    return x, float(z[-1]), worst, it
+
+
+def speed_offset_equilibrium(
+    model: PowerSystemModel,
+    network: ReducedNetwork,
+    *,
+    x_guess: ArrayLike | None = None,
+    reference_gen: int = REFERENCE_GEN,
+    max_iterations: int = 30,
+    tol: float = RESIDUAL_TOL,
+) -> tuple[FloatArray, float, float, int]:
+    """The equilibrium of ``model`` on ``network`` at a common speed offset (module docstring).
+
+    For a model that restores the common speed (:func:`common_speed_restored`): every speed
+    ``1 + w_c``, ``f(x) = 0`` on every equation but the rotor angles', which all turn at
+    ``omega_b w_c``.
+
+    Parameters
+    ----------
+    model : PowerSystemModel
+        The model (its PSS and governors inside; ``u_vref = 0``, no noise).
+    network : ReducedNetwork
+        The network in force.
+    x_guess : array_like, optional
+        Starting point; default ``model.x0``. Its speeds are set to their mean (the first
+        guess of ``1 + w_c``).
+    reference_gen : int
+        Machine whose angle is held (the measurement's reference).
+    max_iterations : int
+        Newton iterations allowed.
+    tol : float
+        Residual at which Newton stops.
+
+    Returns
+    -------
+    x : ndarray
+        The state, every speed ``1 + w_c``, the reference machine's angle that of ``x_guess``.
+    speed_offset_pu : float
+        ``w_c`` (pu; negative where the disturbance adds load).
+    residual : float
+        Largest ``|f(x)|`` over the equations solved.
+    iterations : int
+
+    Raises
+    ------
+    ValueError
+        When the model does not restore the common speed (no governor droop, ``D = 0``): the
+        offset is then undetermined (:func:`relative_equilibrium` solves that case).
+    EquilibriumError
+        When Newton does not reach ``tol`` (non-finite or singular steps included, e.g. every
+        governor at an order limit with ``D = 0``).
+
+    Examples
+    --------
+    >>> from toolbox.case import load_case
+    >>> from toolbox.dynamics import build_model
+    >>> model = build_model(load_case("new-england-governors"))
+    >>> x, w_c, res, it = speed_offset_equilibrium(model, model.network)
+    >>> abs(w_c) < 1e-12, bool(res < 1e-9)
+    (True, True)
+    """
+    if not common_speed_restored(model):
+        raise ValueError(
+            "model: nothing restores its common speed (no governor with droop, D = 0), so the "
+            "speed offset is undetermined; expected governors or damping "
+            "(relative_equilibrium solves this one)"
+        )
+    ref = [int(k) for k in model.case.machine.number].index(reference_gen)
+    _, unknown, equations = _index_sets(model, ref)
+    omega = model.layout.groups["omega"]
+    x = np.array(model.x0 if x_guess is None else x_guess, dtype=np.float64)
+    w_guess = float(x[omega].mean()) - 1.0
+
+    def residual(zz: FloatArray) -> FloatArray:
+        xx = np.repeat(x[None, :], zz.shape[0], axis=0)
+        xx[:, unknown] = zz[:, :-1]
+        xx[:, omega] = 1.0 + zz[:, -1:]
+        f = np.asarray(model.f(xx, network=network), dtype=np.float64)
+        return f[:, equations]
+
+    z, worst, it = _newton(residual, np.concatenate([x[unknown], [w_guess]]),
+                           max_iterations=max_iterations, tol=tol,
+                           what="equilibrium at a common speed offset")  # fmt: skip
+    x[unknown] = z[:-1]
+    x[omega] = 1.0 + z[-1]
+    return x, float(z[-1]), worst, it
 
 
 def post_disturbance_equilibrium(
@@ -212,6 +396,11 @@ def post_disturbance_equilibrium(
     fallback_t_end_s: float = 30.0,
 ) -> PostDisturbanceEquilibrium:
     """The equilibrium of ``model`` on the network ``scenario`` leaves in force.
+
+    The relative equilibrium at a common acceleration (:func:`relative_equilibrium`) where the
+    common speed is free, the equilibrium at a common speed offset
+    (:func:`speed_offset_equilibrium`) where governors or damping restore it
+    (:func:`common_speed_restored`).
 
     Parameters
     ----------
@@ -261,8 +450,10 @@ def post_disturbance_equilibrium(
         raise EquilibriumError(
             f"scenario: the final network of {scenario.name!r} cannot be solved ({error})"
         ) from None
+    restored = common_speed_restored(model)
+    solve = speed_offset_equilibrium if restored else relative_equilibrium
     try:
-        x, a, res, it = relative_equilibrium(model, network, reference_gen=reference_gen)
+        x, common, res, it = solve(model, network, reference_gen=reference_gen)
     except EquilibriumError:
         tr = simulate_nonlinear(model, scenario, t_end_s=max(fallback_t_end_s, scenario.t_end_s),
                                 reference_gen=reference_gen)  # fmt: skip
@@ -271,16 +462,17 @@ def post_disturbance_equilibrium(
                 f"scenario: Newton failed from the pre-disturbance point of {scenario.name!r}, "
                 f"and the plant's own run diverged ({tr.cause})"
             ) from None
-        x, a, res, it = relative_equilibrium(model, network, x_guess=tr.x[-1],
-                                             reference_gen=reference_gen)  # fmt: skip
+        x, common, res, it = solve(model, network, x_guess=tr.x[-1],
+                                   reference_gen=reference_gen)  # fmt: skip
     return PostDisturbanceEquilibrium(
         x=x,
         y=pmu_measurement(model, x, reference_gen=reference_gen),
-        acceleration_pu_s=a,
+        acceleration_pu_s=0.0 if restored else common,
         residual=res,
         iterations=it,
         network=final.description,
         t_from_s=float(scenario.events[0].t_s),
+        speed_offset_pu=common if restored else 0.0,
     )
 
 
