@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from studies.cli import main
-from toolbox.case import CaseDataError, load_case
+from toolbox.case import CaseDataError, GovernorData, load_case
 from toolbox.dynamics import build_model
 from toolbox.linearize import linearize
 from toolbox.pst_import import (
@@ -248,11 +249,10 @@ def test_two_area_subtransient_file_is_refused_with_every_row_named() -> None:
     with pytest.raises(UnsupportedPstDataError, match="mac_sub") as info:
         import_pst(PST / "d2asbeg.m", name="two-area")
     problems = info.value.problems
-    assert len(problems) == 4
+    assert len(problems) == 3  # its governors (PST tg) convert
     assert problems[0].startswith("mac_con rows 1, 2, 3, 4 (machines 1, 2, 3, 4): x''_d != 0")
     assert problems[1].startswith("mac_con rows 1, 2, 3, 4 (machines 1, 2, 3, 4): x'_q != x'_d")
-    assert problems[2].startswith("tg_con rows 1-4 (generators 1, 2, 3, 4)")
-    assert problems[3].startswith("load_con rows 1, 2 (buses 4, 14)")
+    assert problems[2].startswith("load_con rows 1, 2 (buses 4, 14)")
 
 
 def test_drop_removes_only_what_it_names() -> None:
@@ -290,11 +290,12 @@ def test_drop_governors_and_load_shares_on_a_small_file() -> None:
     )
     with pytest.raises(UnsupportedPstDataError, match=r"mac_con rows 2 \(machines 2\)") as info:
         pst_to_case(read_pst_text(text), name="s")
-    assert len(info.value.problems) == 3
+    assert len(info.value.problems) == 2  # the governor converts
     imported = pst_to_case(
         read_pst_text(text), name="s", drop=["tg_con", "load_con", "subtransient"]
     )
     assert imported.case.machine.xd_dprime_pu.tolist() == [0.0, 0.0]
+    assert imported.case.governor is None
     assert [d.split(":")[0] for d in imported.dropped] == ["load_con", "subtransient", "tg_con"]
     assert "Dropped on import (explicit opt-in): load_con" in imported.notes
 
@@ -356,6 +357,128 @@ def test_block_inventory_of_the_68_bus_file() -> None:
     assert inventory["ind_con"] == "29 rows x 15 columns"
 
 
+# ------------------------------------------------------------------------------ tg_con
+
+# Two tg_con rows for SMALL's machines: generator 1 as the slow hydro unit of datane_hiskens.m
+# (its gain written as an expression, T_4 < 0), generator 2 as the reheat steam units of
+# d2asbeg.m (T_max raised to 1.2 pu: the machine runs at 1.0 pu of its base).
+TG_CON = """tg_con = [...
+   1  1  1.0  0.50*20.0  1.0  0.50  15.0  1.0  -1.0  0.50;
+   1  2  1    25.0       1.2  0.1   0.5   0.0   1.25 5.0];
+"""
+
+
+def _governor(rows: list[list[float]]) -> GovernorData:
+    """The governor table of tg_con ``rows`` (columns 1-10, in GovernorData's field order)."""
+    columns = np.array(rows, dtype=np.float64).T
+    names = [f.name for f in dataclasses.fields(GovernorData)]
+    return GovernorData(**dict(zip(names, columns, strict=True)))
+
+
+def test_tg_con_becomes_the_governor_table_and_round_trips(tmp_path: Path) -> None:
+    imported = pst_to_case(read_pst_text(small(TG_CON)), name="s")
+    want = _governor(
+        [
+            [1, 1, 1.0, 10.0, 1.0, 0.5, 15.0, 1.0, -1.0, 0.5],
+            [1, 2, 1.0, 25.0, 1.2, 0.1, 0.5, 0.0, 1.25, 5.0],
+        ]
+    )
+    governor = imported.case.governor
+    assert governor == want and governor is not None
+    assert governor.tg_type.dtype == governor.gen.dtype == np.int64
+    assert "governor.csv: tg_con columns 1-10 (PST tg, type 1) of generators 1, 2" in (
+        imported.notes
+    )
+    assert "w_f != 1" not in imported.notes
+    folder = write_case_folder(imported, tmp_path / "c")
+    assert (folder / "governor.csv").read_text().splitlines()[0] == (
+        "tg_type,gen,wf_pu,inv_droop_pu,t_max_pu,ts_s,tc_s,t3_s,t4_s,t5_s"
+    )
+    loaded = load_case(folder)
+    assert loaded.governor == want
+    for table in (*TABLES, "governor"):
+        assert getattr(loaded, table) == getattr(imported.case, table), table
+    # the model takes it: its governors hold the load-flow point
+    model = build_model(loaded)
+    assert model.governor_gens == (1, 2)
+    assert np.abs(model.f(model.x0)).max() < 1e-9
+
+
+def test_d2atra_imports_with_its_governors() -> None:
+    imported = import_pst(PST / "d2atra.m", name="two-area-governors")
+    row = [1.0, 25.0, 1.0, 0.1, 0.5, 0.0, 1.25, 5.0]  # columns 3-10 of every row of the file
+    assert imported.case.governor == _governor([[1, gen, *row] for gen in (1, 2, 3, 4)])
+    packaged = load_case("two-area")  # the same file with --drop tg_con
+    for table in TABLES:
+        assert getattr(imported.case, table) == getattr(packaged, table), table
+    model = build_model(imported.case)
+    assert model.n_states == 24 + 12
+    assert np.abs(model.f(model.x0)).max() < 1e-9
+
+
+def test_hiskens_governors_are_no_longer_refused() -> None:
+    with pytest.raises(UnsupportedPstDataError) as info:
+        import_pst(PST / "datane_hiskens.m")
+    assert [p.split(" ")[0] for p in info.value.problems] == ["mac_con", "mac_con", "exc_con"]
+
+
+def test_unsupported_governor_types_are_named_by_row() -> None:
+    text = small(
+        "tg_con = [1 1 1 25 1.2 0.1 0.5 0 1.25 5; 2 2 1 25 1.2 0.1 0.5 0 1.25 5;"
+        " 7 3 1 25 1.2 0.1 0.5 0 1.25 5; 2 4 1 25 1.2 0.1 0.5 0 1.25 5];"
+    )
+    with pytest.raises(UnsupportedPstDataError, match="tg_con rows 2, 4") as info:
+        pst_to_case(read_pst_text(text), name="s")
+    assert list(info.value.problems) == [
+        "tg_con rows 2, 4 (generators 2, 4): type 2 (PST tg_hydro); the toolbox models PST's "
+        "simple turbine-governor tg (type 1) only (drop 'tg_con': constant mechanical power)",
+        "tg_con rows 3 (generators 3): type 7 (an unknown type); the toolbox models PST's "
+        "simple turbine-governor tg (type 1) only (drop 'tg_con': constant mechanical power)",
+    ]
+    dropped = pst_to_case(read_pst_text(text), name="s", drop=["tg_con"])
+    assert dropped.case.governor is None
+    assert dropped.dropped == (f"tg_con: {DROPPABLE['tg_con']}",)
+
+
+def test_governor_rows_checked() -> None:
+    short = small("tg_con = [1 1 1 25 1.2 0.1 0.5 0 1.25];")
+    with pytest.raises(PstImportError, match="block 'tg_con': expected at least 10 columns, got 9"):
+        pst_to_case(read_pst_text(short), name="s")
+    no_servo = small("tg_con = [1 1 1 25 1.2 0 0.5 0 1.25 5];")
+    match = r"governor table, row 1 \(governor on gen 1\), field 'ts_s': expected > 0"
+    with pytest.raises(CaseDataError, match=match):
+        pst_to_case(read_pst_text(no_servo), name="s")
+    unknown = small("tg_con = [1 7 1 25 1.2 0.1 0.5 0 1.25 5];")
+    with pytest.raises(CaseDataError, match=r"field 'gen': expected a machine number, got 7"):
+        pst_to_case(read_pst_text(unknown), name="s")
+
+
+def test_speed_set_point_other_than_one_is_noted() -> None:
+    text = small("tg_con = [1 2 1.01 25 1.2 0.1 0.5 0 1.25 5];")
+    imported = pst_to_case(read_pst_text(text), name="s")
+    assert imported.case.governor is not None
+    assert imported.case.governor.wf_pu.tolist() == [1.01]
+    assert "tg_con rows 1 (generators 2) have a speed set point w_f != 1" in imported.notes
+    assert "PST takes P_ref = p_m0" in imported.notes
+
+
+def test_write_case_folder_removes_a_stale_governor_table(tmp_path: Path) -> None:
+    folder = write_case_folder(pst_to_case(read_pst_text(small(TG_CON)), name="s"), tmp_path)
+    assert (folder / "governor.csv").is_file()
+    write_case_folder(pst_to_case(read_pst_text(SMALL), name="s"), folder)
+    assert not (folder / "governor.csv").exists() and load_case(folder).governor is None
+
+
+def test_block_inventory_names_the_governor_models() -> None:
+    assert block_inventory(read_pst_file(PST / "d2asbeg.m"))["tg_con"] == (
+        "4 rows: type 1 tg (generators 1, 2, 3, 4)"
+    )
+    text = small("tg_con = [1 1 1 25 1.2 0.1 0.5 0 1.25 5; 2 2 1 25 1.2 0.1 0.5 0 1.25 5];")
+    assert block_inventory(read_pst_text(text))["tg_con"] == (
+        "2 rows: type 1 tg (generators 1); type 2 tg_hydro (generators 2)"
+    )
+
+
 # ------------------------------------------------------------------------------ CLI
 
 
@@ -388,6 +511,18 @@ def test_cli_drop_option(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     assert "dropped tg_con: turbine-governors removed" in capsys.readouterr().out
     assert load_case(out).name == "small-tg"
     assert np.array_equal(load_case(out).machine.h_s, [6.5, 6.5])
+    assert load_case(out).governor is None and not (out / "governor.csv").exists()
+
+
+def test_cli_imports_governors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    source = tmp_path / "small_tg.m"
+    source.write_text(small(TG_CON))
+    out = tmp_path / "case"
+    assert main(["case", "import", str(source), "--out", str(out)]) == 0
+    capsys.readouterr()
+    governor = load_case(out).governor
+    assert governor is not None and governor.gen.tolist() == [1, 2]
+    assert governor.inv_droop_pu.tolist() == [10.0, 25.0]
 
 
 def test_simple_exciter_dc1_form_has_smpexc_equations() -> None:

@@ -27,12 +27,21 @@ into a validated :class:`Case` and the switching sequence ``sw_con`` into a
 (PST ``mac_sub``, ``x''_d != 0``), a classical machine (``mac_em``, ``x_d = 0``), a machine with
 ``x'_q != x'_d`` (the two-axis network interface needs them equal), an exciter other than IEEE
 DC1/DC2 and the simple exciter (PST ``exc_con`` type 3 ``exc_st3``, ...), a PSS other than speed
-input, turbine-governors (``tg_con``), non-impedance loads (``load_con`` rows with a constant-power
-or constant-current share), any other non-empty dynamic block (induction motors ``ind_con``, SVC
-``svc_con``, HVDC ``dcsp_con``, load modulation ``lmod_con``, ...) and sw_con events other than a
-three-phase fault (types 0), a line trip (4), a load loss (5) or nothing (6). An explicit opt-in,
-``drop=``, removes named blocks the user accepts to lose (see :data:`DROPPABLE`); what was
-dropped is written into the case's ``notes``.
+input, a turbine-governor other than PST's simple ``tg`` (``tg_con`` type 2, ``tg_hydro``, ...),
+non-impedance loads (``load_con`` rows with a constant-power or constant-current share), any other
+non-empty dynamic block (induction motors ``ind_con``, SVC ``svc_con``, HVDC ``dcsp_con``, load
+modulation ``lmod_con``, ...) and sw_con events other than a three-phase fault (types 0), a line
+trip (4), a load loss (5) or nothing (6). An explicit opt-in, ``drop=``, removes named blocks the
+user accepts to lose (see :data:`DROPPABLE`); what was dropped is written into the case's
+``notes``.
+
+**Turbine-governors** (``tg_con`` type 1, PST ``tg``) become the case's governor table
+(:class:`~toolbox.case.GovernorData`, ``governor.csv``): columns 1-10 one to one (at least 10
+are required, later ones are not read); the case's validation checks the values (a machine of
+the file, one governor each, positive time constants, ...). One difference is written into the
+notes where it matters: for a speed set point ``w_f != 1`` the toolbox takes
+``P_ref = p_m0 - (w_f - 1)/R``, so that the load-flow point stays an equilibrium at synchronous
+speed, while PST takes ``P_ref = p_m0``.
 
 **Simple exciters** (``exc_con`` type 0, PST ``smpexc``: transducer, lead-lag and a limited
 amplifier) are written in their exact DC1 form (``exc_type`` 1 with ``T_E = 0`` so that
@@ -47,8 +56,8 @@ given"; at least 12 columns are required); ``line`` columns 1-10
 (the tap-changer columns 8-10 are 0 when absent); ``mac_con`` columns 1-18 and 20-21 (column 19,
 the bus again, is not kept; missing damping and saturation columns are 0, missing columns 22-23
 are PST's default fractions 1); ``exc_con`` columns 1-17 of the ``exc_dc12`` layout; ``pss_con``
-columns 1-10. The system base is the file's ``basmva`` (PST's default 100 MVA when it sets none)
-and the frequency its ``sys_freq`` (default 60 Hz).
+and ``tg_con`` columns 1-10. The system base is the file's ``basmva`` (PST's default 100 MVA when
+it sets none) and the frequency its ``sys_freq`` (default 60 Hz).
 
 References
 ----------
@@ -77,6 +86,7 @@ from toolbox.case import (
     Case,
     CaseDataError,
     ExciterData,
+    GovernorData,
     LineData,
     MachineData,
     PssData,
@@ -113,7 +123,7 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-_TableT = TypeVar("_TableT", BusData, LineData, MachineData, ExciterData, PssData)
+_TableT = TypeVar("_TableT", BusData, LineData, MachineData, ExciterData, PssData, GovernorData)
 
 #: Blocks :func:`pst_to_case` converts (an assignment to one of them must evaluate).
 CONVERTED_BLOCKS = ("bus", "line", "mac_con", "exc_con", "pss_con", "tg_con", "load_con", "sw_con")
@@ -796,6 +806,26 @@ def _exciter_rows(exc_block: FloatArray, *, where: str) -> FloatArray:
     return exc
 
 
+#: PST's turbine models by ``tg_con`` column 1 (the toolbox models type 1 only).
+_GOVERNOR_MODELS: Mapping[float, str] = {1.0: "tg", 2.0: "tg_hydro"}
+
+
+def _governor_problems(tg: FloatArray) -> list[str]:
+    """One problem per turbine model other than PST's simple ``tg`` (type 1), naming its rows."""
+    problems = []
+    bad = np.flatnonzero(tg[:, 0] != 1)
+    for kind in sorted({float(v) for v in tg[bad, 0]}):
+        rows = bad[tg[bad, 0] == kind]
+        model = _GOVERNOR_MODELS.get(kind)
+        what = f"PST {model}" if model else "an unknown type"
+        problems.append(
+            f"tg_con rows {_int_list(rows + 1)} (generators {_int_list(tg[rows, 1])}): type "
+            f"{_int_list(np.array([kind]))} ({what}); the toolbox models PST's simple "
+            "turbine-governor tg (type 1) only (drop 'tg_con': constant mechanical power)"
+        )
+    return problems
+
+
 def _block_problems(pst: PstFile, drop: frozenset[str]) -> list[str]:
     problems: list[str] = []
     where = pst.path
@@ -810,11 +840,7 @@ def _block_problems(pst: PstFile, drop: frozenset[str]) -> list[str]:
             )
     tg = pst.block("tg_con")
     if tg.size and "tg_con" not in drop:
-        problems.append(
-            f"tg_con rows 1-{tg.shape[0]} (generators {_int_list(tg[:, 1])}): turbine-governors "
-            "(PST tg / tg_hydro); the toolbox has no governor model (drop 'tg_con': constant "
-            "mechanical power)"
-        )
+        problems += _governor_problems(_rows(tg, name="tg_con", min_cols=10, where=where))
     load = pst.block("load_con")
     if load.size and "load_con" not in drop:
         _rows(load, name="load_con", min_cols=5, where=where)
@@ -846,7 +872,7 @@ def _system_base(pst: PstFile, name: str, default: float) -> float:
 
 def _build_tables(
     pst: PstFile, drop: frozenset[str]
-) -> tuple[BusData, LineData, MachineData, ExciterData, PssData | None]:
+) -> tuple[BusData, LineData, MachineData, ExciterData, PssData | None, GovernorData | None]:
     where = pst.path
     for required in ("bus", "line", "mac_con"):
         if pst.block(required).size == 0:
@@ -868,12 +894,19 @@ def _build_tables(
         if pss_block.size and "pss_con" not in drop
         else None
     )
+    tg_block = pst.block("tg_con")
+    governor = (
+        _columns(tg_block, GovernorData, range(1, 11))
+        if tg_block.size and "tg_con" not in drop
+        else None
+    )
     return (
         _columns(bus, BusData, range(1, 16)),
         _columns(line, LineData, range(1, 11)),
         _columns(mac, MachineData, machine_columns),
         _columns(exc, ExciterData, range(1, 18)),
         pss,
+        governor,
     )
 
 
@@ -997,7 +1030,7 @@ def pst_to_case(
         problems += _exciter_problems(exc_block)
     if problems:
         raise UnsupportedPstDataError(pst.path, problems)
-    bus, line, machine, exciter, pss = _build_tables(pst, drop_set)
+    bus, line, machine, exciter, pss, governor = _build_tables(pst, drop_set)
     file_name = Path(pst.path).name
     case = Case(
         name=name,
@@ -1012,6 +1045,7 @@ def pst_to_case(
         machine=machine,
         exciter=exciter,
         pss=pss,
+        governor=governor,
     )
     try:
         validate_case(case)
@@ -1019,7 +1053,7 @@ def pst_to_case(
         raise CaseDataError(f"{pst.path}: {error}") from None
     scenario = None if "sw_con" in drop_set else _scenario(pst, f"{name}-sw_con", case)
     dropped = tuple(f"{block}: {DROPPABLE[block]}" for block in sorted(drop_set))
-    notes = _notes(pst, dropped)
+    notes = _notes(pst, dropped) + _governor_notes(governor)
     simple = exc_block[:, 0] == 0 if exc_block.size else np.zeros(0, dtype=bool)
     if simple.any():
         notes += (
@@ -1031,6 +1065,24 @@ def pst_to_case(
             "E_fd); the toolbox limits V_R = E_fd to columns 8-9 of exc_con."
         )
     return PstImport(case=case, scenario=scenario, dropped=dropped, notes=notes)
+
+
+def _governor_notes(governor: GovernorData | None) -> str:
+    """What the notes say of the converted ``tg_con`` (empty without governors)."""
+    if governor is None:
+        return ""
+    text = (
+        f"\ngovernor.csv: tg_con columns 1-10 (PST tg, type 1) of generators "
+        f"{_int_list(governor.gen)}."
+    )
+    offset = np.flatnonzero(governor.wf_pu != 1.0)
+    if offset.size:
+        text += (
+            f" tg_con rows {_int_list(offset + 1)} (generators {_int_list(governor.gen[offset])}) "
+            "have a speed set point w_f != 1: the toolbox takes P_ref = p_m0 - (w_f - 1)/R (the "
+            "load-flow point an equilibrium at synchronous speed), PST takes P_ref = p_m0."
+        )
+    return text
 
 
 def _notes(pst: PstFile, dropped: tuple[str, ...]) -> str:
@@ -1124,7 +1176,15 @@ def block_inventory(pst: PstFile) -> dict[str, str]:
             for k in sorted(set(exc[:, 0]))
         ]
         out["exc_con"] = f"{exc.shape[0]} rows: " + "; ".join(parts)
-    for block in ("bus", "line", "pss_con", "tg_con", "load_con", "sw_con", *_OTHER_DYNAMIC_BLOCKS):
+    tg = pst.block("tg_con")
+    if tg.size:
+        parts = [
+            f"type {_int_list(np.array([k]))} {_GOVERNOR_MODELS.get(float(k), '?')} (generators "
+            f"{_int_list(tg[tg[:, 0] == k, 1])})"
+            for k in sorted(set(tg[:, 0]))
+        ]
+        out["tg_con"] = f"{tg.shape[0]} rows: " + "; ".join(parts)
+    for block in ("bus", "line", "pss_con", "load_con", "sw_con", *_OTHER_DYNAMIC_BLOCKS):
         matrix = pst.block(block)
         if matrix.size:
             out[block] = f"{matrix.shape[0]} rows x {matrix.shape[1]} columns"
@@ -1183,7 +1243,8 @@ def write_case_folder(imported: PstImport, folder: str | os.PathLike[str]) -> Pa
         From :func:`import_pst` or :func:`pst_to_case`.
     folder : str or path-like
         Destination folder, created if needed; files in it are replaced one by one, each written
-        atomically, and a ``pss.csv`` or ``sw_con.toml`` the import does not have is removed.
+        atomically, and a ``pss.csv``, ``governor.csv`` or ``sw_con.toml`` the import does not
+        have is removed.
 
     Returns
     -------
@@ -1219,11 +1280,16 @@ def write_case_folder(imported: PstImport, folder: str | os.PathLike[str]) -> Pa
         ("exciter.csv", case.exciter),
     ):
         _write_text(folder / file_name, _table_csv(table))
-    # A pss.csv or sw_con.toml left by an earlier import would be read as this case's: remove it.
+    # A pss.csv, governor.csv or sw_con.toml left by an earlier import would be read as this
+    # case's: remove it.
     if case.pss is not None:
         write_pss_table(case.pss, folder / "pss.csv")
     else:
         (folder / "pss.csv").unlink(missing_ok=True)
+    if case.governor is not None:
+        _write_text(folder / "governor.csv", _table_csv(case.governor))
+    else:
+        (folder / "governor.csv").unlink(missing_ok=True)
     if imported.scenario is not None:
         _write_text(folder / "sw_con.toml", _scenario_toml(imported.scenario))
     else:
