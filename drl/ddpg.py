@@ -321,4 +321,3 @@ def ddpg_update(
     polyak_update(nets.actor.parameters(), nets.actor_target.parameters(), tau)
     polyak_update(nets.critic.parameters(), nets.critic_target.parameters(), tau)
     buffer.update_priorities(batch.indices, td.numpy())
-

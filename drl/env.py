@@ -1118,9 +1118,9 @@ def shield_action(system: EnvSystem, action: FloatArray) -> tuple[FloatArray, Fl
     Each unsafe action (``max Re eig(A - B_1 K(a) C)`` above ``stability_tol_per_s``) is
     halved towards the base up to ``shield_halvings`` times, then replaced by the base
     (``a = 0``). Where the base itself is refused (possible with ``shield_on_points``: the
-    base design need not be stable on every point of the family), a scheduled action falls
-    back to the zero gain, the local PSS alone (``a = -1 / schedule_span``, reachable for a
-    span of at least 1), whatever the floor says of it.
+    base design need not be stable on every point of the family), a scheduled action is
+    halved towards the zero gain instead, the local PSS alone (``a = -1 / schedule_span``,
+    reachable for a span of at least 1), and falls back on it, whatever the floor says of it.
 
     Returns
     -------
@@ -1131,20 +1131,35 @@ def shield_action(system: EnvSystem, action: FloatArray) -> tuple[FloatArray, Fl
     """
     cfg = system.config
     applied = np.array(action, dtype=np.float64)
+    anchor = _shield_anchor(system)
     max_real, unsafe = _shield_check(system, applied)
     for tries in range(cfg.shield_halvings + 1):
         if not unsafe.any():
             break
-        applied[unsafe] *= 0.0 if tries == cfg.shield_halvings else 0.5
+        if tries == cfg.shield_halvings:
+            applied[unsafe] = anchor
+        else:
+            applied[unsafe] = anchor + 0.5 * (applied[unsafe] - anchor)
         again, bad = _shield_check(system, applied[unsafe])
         max_real[unsafe] = again
         idx = np.flatnonzero(unsafe)
         unsafe[idx[~bad]] = False
-    actions = system.actions
-    if unsafe.any() and actions.kind == "scheduled" and actions.span >= 1.0:
-        applied[unsafe] = -1.0 / actions.span  # K = 0: PSS only
-        max_real[unsafe] = _shield_check(system, applied[unsafe])[0]
     return applied, max_real
+
+
+def _shield_anchor(system: EnvSystem) -> FloatArray:
+    """The action the shield halves towards: the base (``a = 0``), or, where the shield refuses
+    the base itself, the zero gain of a scheduled action (``a = -1 / span``: PSS only); found
+    once per system and kept on it."""
+    cached = system.__dict__.get("_shield_anchor")
+    if cached is not None:
+        return np.asarray(cached)
+    acts = system.actions
+    anchor = np.zeros(acts.action_dim)
+    if _shield_check(system, anchor[None])[1][0] and acts.kind == "scheduled" and acts.span >= 1:
+        anchor = np.full(acts.action_dim, -1.0 / acts.span)
+    object.__setattr__(system, "_shield_anchor", anchor)
+    return anchor
 
 
 def _shield_check(system: EnvSystem, action: FloatArray) -> tuple[FloatArray, BoolArray]:
@@ -1162,10 +1177,13 @@ def _shield_check(system: EnvSystem, action: FloatArray) -> tuple[FloatArray, Bo
             near = lam[int(np.argmin(np.abs(lam - target)))]
             unstable[i] |= -near.real / abs(near) < floor
     if system.config.shield_on_points:
-        for k in range(len(system.family)):
+        for k in range(len(system.family)):  # only the gains no point has refused yet
+            pending = ~unstable
+            if not pending.any():
+                break
             points = np.full(action.shape[0], k, dtype=np.int64)
-            other, bad, _ = _exact_spectrum(system, gains, live, points)
-            max_real = np.maximum(max_real, other)
+            other, bad, _ = _exact_spectrum(system, gains, pending, points)
+            max_real = np.where(pending, np.fmax(max_real, other), max_real)
             unstable |= bad
     return max_real, unstable
 

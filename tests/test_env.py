@@ -432,7 +432,8 @@ def test_unstable_gain_returns_less_than_pss_only_for_every_preset_gamma() -> No
         env = preset_cfg.env
         if env.penalty != "remaining":
             continue  # the paper's fixed -300 (kept as printed; closing note of issue 6)
-        env = replace(env, eigen_source="exact", safety="terminate", noise_sigma=0.0)
+        env = replace(env, eigen_source="exact", safety="terminate", noise_sigma=0.0,
+                      shield_on_points=False, points=())  # fmt: skip
         system = build_system(env)
         d = system.actions.action_dim
         unstable = np.ones(d)  # every block doubled (schedule) / pushed to the box edge

@@ -63,19 +63,21 @@ def test_robust_shield_refuses_what_any_point_cannot_take() -> None:
     system = build_system(replace(FAMILY, safety="shield", shield_on_points=True))
     nominal = build_system(replace(FAMILY, safety="shield"))
     zero = np.zeros((1, 8))
-    # the nominal shield keeps the base; the robust one cannot, and falls back to K = 0
+    # the nominal shield keeps the base; the robust one refuses it and halves towards K = 0:
+    # half the base is stable on both points (max Re -0.055 and -0.058)
     assert np.array_equal(shield_action(nominal, zero)[0], zero)
     applied, max_real = shield_action(system, zero)
-    np.testing.assert_array_equal(applied, -np.ones((1, 8)))
-    assert np.abs(system.actions.gain(applied)).max() == 0.0 and max_real[0] < 1e-6
-    # half the base is stable on both points (max Re -0.055 and -0.058): the robust shield
-    # keeps it as proposed
-    half = np.full((1, 8), -0.5)
-    kept, _ = shield_action(system, half)
-    np.testing.assert_array_equal(kept, half)
-    k = system.actions.gain(kept)[0]
+    np.testing.assert_array_equal(applied, np.full((1, 8), -0.5))
+    assert max_real[0] < 0
+    k = system.actions.gain(applied)[0]
     for model in system.family_models:
         assert lti_spectrum(model, replace(base, K=k)).max_real < 0
+    # twice the base is refused everywhere: halved to 0.5, 0 (refused), then -0.5
+    again, _ = shield_action(system, np.ones((1, 8)))
+    np.testing.assert_array_equal(again, np.full((1, 8), -0.5))
+    # an action stable on both points is kept as proposed
+    quarter = np.full((1, 8), -0.75)
+    np.testing.assert_array_equal(shield_action(system, quarter)[0], quarter)
 
 
 @pytest.mark.parametrize(("changes", "match"), [

@@ -42,10 +42,10 @@ def result(ctx: StudyContext) -> StudyResult:
 def test_files_exist(result: StudyResult, out: Path) -> None:
     folder = out / lc.NAME
     assert result.name == lc.NAME == "learning-curve"
-    for stem in ("learning_curve", "learning_summary", "pss_only_reference"):
+    for stem in ("learning_curve", "learning_summary", "pss_only_reference", "scheduler_stages"):
         for suffix in (".csv", ".md", ".tex"):
             assert (folder / f"{stem}{suffix}").is_file()
-    assert [p.name for p in result.figures] == ["learning_curve.png"]
+    assert [p.name for p in result.figures] == ["learning_curve.png", "scheduler_stages.png"]
     assert result.figures[0].is_file() and result.figures[0].stat().st_size > 10_000
     doc = json.loads((folder / "numbers.json").read_text())
     assert doc["study"] == lc.NAME and doc["verdict"] == result.verdict
@@ -132,3 +132,33 @@ def test_mostly_unstable_late_episodes_never_hold() -> None:
     assert lc._verdict(-100.0, -500.0, -500.0, unstable_late=0.9) == "does not hold"
     assert lc._verdict(-100.0, -500.0, -500.0, unstable_late=0.1) == "holds"
     assert lc._verdict(-100.0, -50.0, -500.0, unstable_late=0.0) == "partly"
+
+
+def test_scheduler_stages_of_the_shipped_runs(result: StudyResult) -> None:
+    from drl.finetune import NONLINEAR_CURVE_NAME
+    from drl.policy import SHIPPED_FINETUNED, SHIPPED_SCHEDULER
+
+    stages = result.tables["scheduler_stages"]
+    assert list(stages["stage"].unique()) == ["1: linear", "2: nonlinear"]
+    first = read_learning_curve(SHIPPED_SCHEDULER)
+    second = pd.read_csv(SHIPPED_FINETUNED / NONLINEAR_CURVE_NAME)
+    one = stages[stages["stage"] == "1: linear"]
+    two = stages[stages["stage"] == "2: nonlinear"]
+    assert one["episodes"].sum() == len(first) and two["episodes"].sum() == len(second)
+    # the block means are the curves' own
+    assert one["mean_return"].iloc[0] == pytest.approx(
+        first["reward"].iloc[: len(first) // 10].mean()
+    )
+    lost = ~second["rides_through"].astype(bool)
+    assert (two["failed_share"] * two["episodes"]).sum() == pytest.approx(lost.sum())
+    assert one["mean_p_bar_ratio"].isna().all() and two["mean_p_bar_ratio"].notna().all()
+
+
+def test_scheduler_stages_errors(tmp_path: Path) -> None:
+    from drl.policy import SHIPPED_SCHEDULER
+    from studies.learning_curve import scheduler_stages
+
+    with pytest.raises(StudyError, match="no nonlinear-stage curve"):
+        scheduler_stages(SHIPPED_SCHEDULER, tmp_path)
+    with pytest.raises(StudyError, match="fewer than"):
+        scheduler_stages(SHIPPED_SCHEDULER, None, blocks=10**6)

@@ -44,3 +44,32 @@ def test_config_errors() -> None:
         OperatingPointsConfig(points=())
     with pytest.raises(StudyError, match="t_end_s: expected a duration > 0 s"):
         OperatingPointsConfig(t_end_s=-1.0)
+
+
+def test_frozen_spectrum_sees_through_the_limit_and_the_channel() -> None:
+    """A scheduled gain inside an OutputLimit (the fine-tuned agent) is judged by the gains its
+    policy picks, and a gain on a WADC channel by the channel around it."""
+
+    from drl.env import DEFAULT_BASE_GAIN
+    from drl.policy import HeldPolicyGain, ScheduledChannel
+    from studies.operating_points import _frozen_max_real
+    from studies.suite import plant
+    from toolbox.channel import load_channel
+    from toolbox.closedloop import ringdown_states
+    from toolbox.controllers import OutputLimit, load_static_gain
+    from toolbox.dynamic import lti_spectrum
+
+    lin = plant().lin
+    states = ringdown_states(lin, count=2, seed=0)
+    base = load_static_gain(DEFAULT_BASE_GAIN)
+    held = HeldPolicyGain(lambda y: np.broadcast_to(base.K, y.shape[:-1] + base.K.shape),
+                          base.actuated, 19, hold_steps=25)  # fmt: skip
+    got = _frozen_max_real(lin, OutputLimit(held, 0.05), states)
+    assert got == pytest.approx(lti_spectrum(lin, base).max_real, abs=1e-12)
+    channel_file = DEFAULT_BASE_GAIN.parent / "h2-channel-sd-4567.npz"
+    gain, channel = load_static_gain(channel_file), load_channel(channel_file)
+    assert channel is not None
+    sched = ScheduledChannel(lambda y: np.broadcast_to(gain.K, y.shape[:-1] + gain.K.shape),
+                             channel, gain.actuated, hold_steps=25)  # fmt: skip
+    want = lti_spectrum(lin, channel.lti(gain)).max_real
+    assert _frozen_max_real(lin, sched, states) == pytest.approx(want, abs=1e-12)
