@@ -39,6 +39,7 @@ from toolbox.dynamic import LtiController
 __all__ = [
     "SHIPPED_AGENT",
     "SHIPPED_FINETUNED",
+    "SHIPPED_ROBUST",
     "SHIPPED_SCHEDULER",
     "ActorGain",
     "HeldPolicyGain",
@@ -58,11 +59,14 @@ SHIPPED_SCHEDULER = Path(__file__).parent / "agents" / "scheduler-seed0"
 #: The same agent after the nonlinear stage (:func:`drl.finetune.finetune` through the training
 #: half of the fault family, signal limited to 0.05 pu): the "DDPG scheduler, fine-tuned" rows.
 SHIPPED_FINETUNED = Path(__file__).parent / "agents" / "scheduler-seed0-nonlinear"
+#: The ``robust-scheduler``-preset agent (``iao train --preset robust-scheduler --seed 0``):
+#: trained on a family of operating points behind a shield that checks all of them.
+SHIPPED_ROBUST = Path(__file__).parent / "agents" / "robust-scheduler-seed0"
 
 
 def shipped_agent_path(folder: Path | None = None) -> Path:
     """The folder of a shipped agent (default :data:`SHIPPED_AGENT`, or
-    :data:`SHIPPED_SCHEDULER`, :data:`SHIPPED_FINETUNED`).
+    :data:`SHIPPED_SCHEDULER`, :data:`SHIPPED_FINETUNED`, :data:`SHIPPED_ROBUST`).
 
     Raises
     ------

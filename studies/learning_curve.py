@@ -15,6 +15,12 @@ just be an agent un-learning a bad initial gain.
 The reference episodes are evenly spaced over the run (at most
 :attr:`LearningCurveConfig.reference_episodes` of them, stepped in batches of
 :attr:`LearningCurveConfig.reference_batch` through :func:`studies.common.parallel_map`).
+
+The gain scheduler's two stages (issue 11): the table ``scheduler_stages`` and the figure
+``scheduler_stages.png`` give, per tenth of each run, the mean episode return and the share of
+episodes that ended unstable (stage 1, the linear environment; 0 behind the shield) or lost
+synchronism (stage 2, :mod:`drl.finetune` on the nonlinear plant), and stage 2's mean
+``P_bar`` against PSS only on the same faults.
 """
 
 from __future__ import annotations
@@ -282,6 +288,63 @@ def _figure(
     return save_figure(fig, folder / "learning_curve.png")
 
 
+def scheduler_stages(stage1: Path, stage2: Path | None, blocks: int = 10) -> pd.DataFrame:
+    """Per tenth (``blocks``) of each stage: episodes, mean return, share of failed episodes
+    (unstable in stage 1, lost synchronism in stage 2) and, for stage 2, the mean ``P_bar``
+    ratio to PSS only on the same faults.
+
+    Raises
+    ------
+    StudyError
+        If a curve is missing or has fewer episodes than ``blocks``.
+    """
+    from drl.finetune import NONLINEAR_CURVE_NAME
+
+    _, first = _run_record(stage1)
+    parts = [("1: linear", first, "unstable", None)]
+    if stage2 is not None:
+        file = stage2 / NONLINEAR_CURVE_NAME
+        if not file.is_file():
+            raise StudyError(f"agent: no nonlinear-stage curve at {str(file)!r}")
+        second = pd.read_csv(file)
+        second["lost"] = ~second["rides_through"].astype(bool)
+        parts.append(("2: nonlinear", second, "lost", "p_bar_ratio"))
+    rows = []
+    for stage, curve, failed, ratio in parts:
+        if len(curve) < blocks:
+            raise StudyError(f"agent: stage {stage} has {len(curve)} episodes, fewer than {blocks}")
+        for k, idx in enumerate(np.array_split(np.arange(len(curve)), blocks)):
+            chunk = curve.iloc[idx]
+            rows.append({
+                "stage": stage, "block": k + 1, "first_episode": int(chunk["episode"].iloc[0]),
+                "episodes": len(chunk), "mean_return": float(chunk["reward"].mean()),
+                "failed_share": float(chunk[failed].astype(bool).mean()),
+                "mean_p_bar_ratio": float(chunk[ratio].mean()) if ratio else np.nan,
+            })  # fmt: skip
+    return pd.DataFrame(rows)
+
+
+def _stages_figure(stages: pd.DataFrame, folder: Path) -> Path:
+    """Both stages: mean return and failed share per tenth of the run."""
+    names = list(dict.fromkeys(stages["stage"]))
+    fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 3.6), squeeze=False)
+    for ax, name in zip(axes[0], names, strict=True):
+        part = stages[stages["stage"] == name]
+        ax.plot(part["first_episode"], part["mean_return"], color=GEN10_COLOUR, marker="o",
+                label="mean return")  # fmt: skip
+        ax.set_xlabel("episode")
+        ax.set_ylabel("mean episode return")
+        twin = ax.twinx()
+        twin.bar(part["first_episode"], part["failed_share"], width=0.6 * part["episodes"],
+                 align="edge", color=GEN_COLOUR, alpha=0.3, label="failed share")  # fmt: skip
+        twin.set_ylim(0.0, 1.0)
+        twin.set_ylabel("share unstable / lost synchronism")
+        ax.set_title(f"stage {name}", fontsize=10)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return save_figure(fig, folder / "scheduler_stages.png")
+
+
 def _verdict(last: float, first: float, pss: float, unstable_late: float) -> Verdict:
     """Holds when the late mean beats both the early mean and PSS only, partly for one; never
     when most late episodes end on the instability penalty (a return raised by ending episodes
@@ -305,9 +368,10 @@ def run(ctx: StudyContext, config: LearningCurveConfig | None = None) -> StudyRe
     Returns
     -------
     StudyResult
-        Tables ``learning_curve`` (every episode), ``learning_summary`` (the headline numbers)
-        and ``pss_only_reference`` (the reference episodes), the figure
-        ``learning_curve.png``.
+        Tables ``learning_curve`` (every episode), ``learning_summary`` (the headline numbers),
+        ``pss_only_reference`` (the reference episodes) and ``scheduler_stages`` (the gain
+        scheduler's two stages), the figures ``learning_curve.png`` and
+        ``scheduler_stages.png``.
     """
     start = time.perf_counter()
     cfg = config or (LearningCurveConfig.quick() if ctx.quick else LearningCurveConfig())
@@ -325,6 +389,10 @@ def run(ctx: StudyContext, config: LearningCurveConfig | None = None) -> StudyRe
     })  # fmt: skip
     summary_table, numbers = _summary_table(curve, cfg, reference)
     figure = _figure(curve, reference, numbers, train_config.env, folder)
+    from drl.policy import SHIPPED_FINETUNED, SHIPPED_SCHEDULER
+
+    stages = scheduler_stages(SHIPPED_SCHEDULER, SHIPPED_FINETUNED)
+    stages_figure = _stages_figure(stages, folder)
     pct = f"{100 * cfg.edge_fraction:g} %"
     first = numbers["first_edge_mean_reward"]
     last = numbers["last_edge_mean_reward"]
@@ -357,6 +425,21 @@ def run(ctx: StudyContext, config: LearningCurveConfig | None = None) -> StudyRe
     headline: dict[str, Any] = dict(numbers)
     headline["last_beats_first"] = bool(last > first)
     headline["last_beats_pss_only"] = bool(last > pss)
+    for stage, part in stages.groupby("stage", sort=False):
+        key = "scheduler_stage" + str(stage).split(":")[0]
+        headline[f"{key}_first_tenth_failed_share"] = float(part["failed_share"].iloc[0])
+        headline[f"{key}_last_tenth_failed_share"] = float(part["failed_share"].iloc[-1])
+        headline[f"{key}_last_tenth_mean_return"] = float(part["mean_return"].iloc[-1])
+    summary += (
+        " The gain scheduler (not the paper's agent; docs/scheduler.md): "
+        + "; ".join(
+            f"stage {stage}, last tenth: mean return {part['mean_return'].iloc[-1]:.1f}, "
+            f"{100 * part['failed_share'].iloc[-1]:.0f} % of episodes failed (first tenth "
+            f"{100 * part['failed_share'].iloc[0]:.0f} %)"
+            for stage, part in stages.groupby("stage", sort=False)
+        )
+        + " (table scheduler_stages)."
+    )
     return StudyResult(
         name=NAME,
         title=TITLE,
@@ -366,8 +449,9 @@ def run(ctx: StudyContext, config: LearningCurveConfig | None = None) -> StudyRe
             "learning_curve": curve,
             "learning_summary": summary_table,
             "pss_only_reference": reference,
+            "scheduler_stages": stages,
         },
-        figures=(figure,),
+        figures=(figure, stages_figure),
         numbers=headline,
         wall_s=time.perf_counter() - start,
     )

@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 from baselines.lqr import simulate_state_feedback
 from studies.common import StudyContext, StudyError, StudyResult, Verdict, parallel_map
 from studies.figures import GEN10_COLOUR, GEN_COLOUR, save_figure
-from studies.suite import PAPER_SCS_THRESHOLD, SuiteEntry, controller_suite, plant
+from studies.suite import FINETUNED, PAPER_SCS_THRESHOLD, SuiteEntry, controller_suite, plant
 from toolbox.closedloop import ClosedLoopResult, EvaluationConfig, evaluate_linear, ringdown_states
 from toolbox.linear import LinearPlant
 from toolbox.linearize import LinearModel
@@ -342,11 +342,14 @@ def _verdict(table: pd.DataFrame) -> tuple[Verdict, dict[str, Any]]:
     }
     sched, h2 = p.get("DDPG scheduler", np.nan), p.get("H2 PMU feedback", np.nan)
     sched_scs = p.get("DDPG scheduler + SCS", np.nan)
+    tuned = p.get(FINETUNED, np.nan)
     numbers.update({
         "cumulative_p_scheduler": sched,
         "cumulative_p_scheduler_scs": sched_scs,
+        "cumulative_p_scheduler_finetuned": tuned,
         "scheduler_vs_pss_ratio": sched / pss,
         "scheduler_scs_vs_pss_ratio": sched_scs / pss,
+        "scheduler_finetuned_vs_pss_ratio": tuned / pss,
         "h2_vs_pss_ratio": h2 / pss,
         # issue 11's bar: at most the H2 PMU design's P̄ and at most 0.67 x PSS only's
         "scheduler_meets_bar": bool(sched <= h2 and sched <= SCHEDULER_BAR * pss),
@@ -389,6 +392,11 @@ def _summary(
             f"{numbers['h2_vs_pss_ratio']:.3f} x for the H2 PMU design: it {met} the bar of "
             f"at most the H2 design and at most {SCHEDULER_BAR:g} x PSS only (goal 0.5 x)."
         )
+        if np.isfinite(numbers.get("cumulative_p_scheduler_finetuned", np.nan)):
+            text += (
+                f" After its nonlinear stage (fine-tuned on faults, signal limited to 0.05 pu) "
+                f"it gives {numbers['scheduler_finetuned_vs_pss_ratio']:.3f} x here."
+            )
     diverged = int(table["diverged_runs"].sum())
     if diverged:
         text += f" {diverged} runs left the angle limit (P̄ cut short)."

@@ -47,8 +47,7 @@ from toolbox.metrics import p_index
 from toolbox.operating_point import OperatingPoint, derive_case
 from toolbox.pss import tuned_pss
 
-__all__ = ["NAME", "TITLE", "OperatingPointsConfig", "point_model", "run",
-           "stability_over_points"]
+__all__ = ["NAME", "TITLE", "OperatingPointsConfig", "point_model", "run", "stability_over_points"]
 
 NAME = "operating-points"
 TITLE = "Every controller on operating points it was not designed for (N-1 outages, load)"
@@ -165,12 +164,18 @@ def _frozen_max_real(lin: LinearModel, controller: Controller | None, states: An
         n_mac = len(lin.machine_numbers)
         y0 = y0[p_index(y0, n_mac=n_mac, weights=controller.weights) > controller.threshold]
         inner = controller.inner
+    while getattr(inner, "policy", None) is None and getattr(inner, "inner", None) is not None:
+        inner = inner.inner  # e.g. an OutputLimit: the gain it limits is the policy's
     policy = getattr(inner, "policy", None)
     if policy is None or not len(y0):
         return float("nan")
     gains = np.asarray(policy(y0))
     acts = tuple(inner.actuated)
-    return float(max(lti_spectrum(lin, StaticGain(k, actuated=acts)).max_real for k in gains))
+    freeze = getattr(inner, "freeze", None)  # a gain on a WADC channel: the channel around it
+    return float(max(
+        lti_spectrum(lin, freeze(k) if freeze else StaticGain(k, actuated=acts)).max_real
+        for k in gains
+    ))  # fmt: skip
 
 
 def _run_point(task: _Task) -> list[dict[str, Any]]:
@@ -276,7 +281,10 @@ def run(context: StudyContext, config: OperatingPointsConfig | None = None) -> S
         summary=_text(summary, labels),
         verdict="n/a",
         tables={"operating_points_runs": runs, "operating_points_summary": summary},
-        numbers={"points": labels, "n_states": cfg.n_states,
-                 "summary": summary.to_dict(orient="records")},  # fmt: skip
+        numbers={
+            "points": labels,
+            "n_states": cfg.n_states,
+            "summary": summary.to_dict(orient="records"),
+        },  # fmt: skip
         wall_s=time.perf_counter() - start,
     )

@@ -28,6 +28,12 @@ name                      kind        design
                                       a stability and damping shield (:mod:`drl.env`)
 ``DDPG scheduler + SCS``  ``agent``   the same inside the SCS, threshold chosen by a sweep on
                                       validation ringdowns (:func:`scheduler_scs_threshold`)
+``DDPG scheduler,         ``agent``   the scheduler after the nonlinear stage
+fine-tuned``                          (:mod:`drl.finetune`: the training half of the fault
+                                      family, signal limited to 0.05 pu)
+``DDPG robust scheduler`` ``agent``   the ``robust-scheduler`` preset: trained on a family of
+                                      operating points behind a shield that checks all of
+                                      them, signal limited to 0.05 pu
 ========================  ==========  =========================================================
 
 Designs are cached per process (:func:`functools.lru_cache`): a report designs each once.
@@ -60,6 +66,8 @@ from toolbox.linearize import LinearModel, linearize
 from toolbox.pss import tuned_pss
 
 __all__ = [
+    "FINETUNED",
+    "ROBUST",
     "PAPER_SCS_THRESHOLD",
     "SCS_THRESHOLDS",
     "ControllerKind",
@@ -72,6 +80,10 @@ __all__ = [
 ]
 
 ControllerKind = Literal["none", "state", "static", "dynamic", "agent"]
+#: Label of the scheduler after the nonlinear stage.
+FINETUNED = "DDPG scheduler, fine-tuned"
+#: Label of the scheduler trained on a family of operating points.
+ROBUST = "DDPG robust scheduler"
 #: The paper's SCS threshold r_hat (§IV-B, Fig. 4).
 PAPER_SCS_THRESHOLD = 0.06
 
@@ -268,6 +280,8 @@ def controller_suite(
     max_loss_pct: float = 5.0,
     include_agent: bool = True,
     scheduler: Path | None = None,
+    finetuned: Path | None = None,
+    robust: Path | None = None,
 ) -> tuple[SuiteEntry, ...]:
     """Every controller of the comparison (module table), in table order.
 
@@ -290,6 +304,11 @@ def controller_suite(
     scheduler : Path, optional
         Training folder or checkpoint of the gain scheduler (default: the shipped one,
         ``drl/agents/scheduler-seed0``); its SCS threshold is :func:`scheduler_scs_threshold`.
+    finetuned : Path, optional
+        The scheduler after the nonlinear stage (default: the shipped one,
+        ``drl/agents/scheduler-seed0-nonlinear``).
+    robust : Path, optional
+        The robust scheduler (default: the shipped one, ``drl/agents/robust-scheduler-seed0``).
 
     Returns
     -------
@@ -298,7 +317,13 @@ def controller_suite(
     entries = [SuiteEntry("PSS only", "none", None, actuated=tuple(actuated))]
     entries.extend(_static_designs(case_name, tuple(actuated), quick, float(max_loss_pct)))
     if include_agent:
-        from drl.policy import SHIPPED_SCHEDULER, load_policy, shipped_agent_path
+        from drl.policy import (
+            SHIPPED_FINETUNED,
+            SHIPPED_ROBUST,
+            SHIPPED_SCHEDULER,
+            load_policy,
+            shipped_agent_path,
+        )
 
         path = Path(agent) if agent is not None else shipped_agent_path()
         policy = load_policy(path, name="DDPG")
@@ -312,6 +337,13 @@ def controller_suite(
         entries.append(SuiteEntry("DDPG scheduler", "agent", sched, actuated=sched.actuated))
         entries.append(SuiteEntry("DDPG scheduler + SCS", "agent", sched_scs,
                                   actuated=sched.actuated))  # fmt: skip
+        tuned_at = Path(finetuned) if finetuned is not None else shipped_agent_path(
+            SHIPPED_FINETUNED)  # fmt: skip
+        tuned = load_policy(tuned_at, name=FINETUNED)
+        entries.append(SuiteEntry(FINETUNED, "agent", tuned, actuated=tuned.actuated))
+        robust_at = Path(robust) if robust is not None else shipped_agent_path(SHIPPED_ROBUST)
+        sturdy = load_policy(robust_at, name=ROBUST)
+        entries.append(SuiteEntry(ROBUST, "agent", sturdy, actuated=sturdy.actuated))
     return tuple(entries)
 
 

@@ -23,7 +23,8 @@ from toolbox.closedloop import ringdown_states
 
 CONTROLLERS = {"PSS only", "LQR (full state)", "H2 PMU feedback", "sparse H2", "J(K) oracle",
                "H2 WADC channel", "DDPG", "DDPG + SCS", "DDPG scheduler",
-               "DDPG scheduler + SCS"}  # fmt: skip
+               "DDPG scheduler + SCS", "DDPG scheduler, fine-tuned",
+               "DDPG robust scheduler"}  # fmt: skip
 STATIC = {"H2 PMU feedback", "sparse H2", "J(K) oracle"}
 CFG = dr.DelayRobustnessConfig.quick()
 

@@ -22,7 +22,7 @@ from toolbox.closedloop import EvaluationConfig, ringdown_states
 
 SUITE = ("PSS only", "LQR (full state)", "H2 PMU feedback", "sparse H2", "J(K) oracle",
          "H2 WADC channel", "DDPG", "DDPG + SCS", "DDPG scheduler",
-         "DDPG scheduler + SCS")  # fmt: skip
+         "DDPG scheduler + SCS", "DDPG scheduler, fine-tuned", "DDPG robust scheduler")  # fmt: skip
 
 
 @pytest.fixture(scope="module")

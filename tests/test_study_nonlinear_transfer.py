@@ -22,7 +22,8 @@ from studies.suite import controller_suite
 
 PMU_CONTROLLERS = {"PSS only", "H2 PMU feedback", "sparse H2", "J(K) oracle",
                    "H2 WADC channel", "DDPG", "DDPG + SCS", "DDPG scheduler",
-                   "DDPG scheduler + SCS"}  # fmt: skip
+                   "DDPG scheduler + SCS", "DDPG scheduler, fine-tuned",
+               "DDPG robust scheduler"}  # fmt: skip
 
 
 @pytest.fixture(scope="module")
