@@ -310,10 +310,14 @@ def test_packaged_base_gain_is_the_h2_pmu_design() -> None:
     lin = build_system(EXACT).lin
     problem = h2_problem(design_plant(lin, config=DesignConfig()), actuated=(4, 5, 6, 7),
                          feedback="pmu")  # fmt: skip
-    fresh = np.asarray(sparse_lqr(problem, 0.0).K)
+    design = sparse_lqr(problem, 0.0)
+    fresh = np.asarray(design.K)
     shipped = load_static_gain(DEFAULT_BASE_GAIN)
     assert shipped.actuated == (4, 5, 6, 7)
-    np.testing.assert_allclose(shipped.K, fresh, rtol=1e-6, atol=1e-6 * np.abs(fresh).max())
+    # the H2 cost is flat at its optimum: the gain is determined to about 2e-5 of its largest
+    # entry (the cost to 1e-9), so the file is checked to 2e-4 of it and its cost to 1e-8
+    np.testing.assert_allclose(shipped.K, fresh, rtol=0, atol=2e-4 * np.abs(fresh).max())
+    assert problem.evaluate(shipped.K, gradient=False).cost == pytest.approx(design.cost, rel=1e-8)
 
 
 @pytest.mark.parametrize(
@@ -373,8 +377,10 @@ def test_residual_gain_adds_the_paper_map_scaled_by_k_res() -> None:
         ({"residual_scale": 0.0}, "residual_scale: expected a finite number > 0"),
         ({"gain_change_cost": -1.0}, "gain_change_cost: expected a finite number >= 0"),
         ({"shield_cost": -1.0}, "shield_cost: expected a finite number >= 0"),
-        ({"shield_min_interarea_zeta": -0.1},
-         "shield_min_interarea_zeta: expected a finite number >= 0"),
+        (
+            {"shield_min_interarea_zeta": -0.1},
+            "shield_min_interarea_zeta: expected a finite number >= 0",
+        ),
         ({"shield_halvings": -1}, "shield_halvings: expected an integer >= 0"),
         ({"stability_check_every": 0}, "stability_check_every: expected an integer >= 1"),
         ({"schedule_span": 0.0}, "schedule_span: expected a finite number > 0"),
@@ -437,9 +443,12 @@ def test_unstable_gain_returns_less_than_pss_only_for_every_preset_gamma() -> No
         system = build_system(env)
         d = system.actions.action_dim
         unstable = np.ones(d)  # every block doubled (schedule) / pushed to the box edge
-        assert np.linalg.eigvals(
-            system.lin.A - system.b_act @ system.actions.gain(unstable) @ system.lin.C
-        ).real.max() > 1e-3, name
+        assert (
+            np.linalg.eigvals(
+                system.lin.A - system.b_act @ system.actions.gain(unstable) @ system.lin.C
+            ).real.max()
+            > 1e-3
+        ), name
         # PSS only is K = 0: a scheduled action of -1 on every block with span 1
         zero_gain = replace(env, action="full", base_gain="")
         for seed in (0, 1):
