@@ -18,6 +18,7 @@ from toolbox.modal import (
     INTERAREA_MIN_INERTIA,
     ModalDecomposition,
     _Context,
+    _context,
     classify_modes,
     damping_ratio,
     modal_decomposition,
@@ -84,6 +85,23 @@ def test_new_england_mode_table(ne_linear: LinearModel) -> None:
     assert abs(ia["shape_deg_g10"]) > 150  # against generators 1-9
     assert np.all(np.abs(table.frame[[f"shape_deg_g{k}" for k in range(1, 10)]].loc[
         table.frame["mode"] == ia["mode"]].to_numpy()) < 10)  # fmt: skip
+
+
+def test_mode_table_rows_agree_with_classify_modes(ne_linear: LinearModel) -> None:
+    # the table classifies from the same |p| and shapes as classify_modes, and a conjugate pair
+    # gets one kind
+    table = mode_table(ne_linear)
+    md = table.decomposition
+    kinds = classify_modes(md, _context(ne_linear))
+    assert table.frame["kind"].tolist() == [kinds[m] for m in table.frame["mode"]]
+    lam = md.eigenvalues
+    for i in range(lam.size):
+        j = int(np.argmin(np.abs(lam - np.conj(lam[i]))))
+        assert kinds[i] == kinds[j]
+    # the parsed state names are shared between tables and cannot be changed in place
+    ctx = _context(ne_linear)
+    assert not ctx.state_gen.flags.writeable and not ctx.state_kind.flags.writeable
+    assert ctx.state_gen.tolist() == state_generators(ne_linear.state_names).tolist()
 
 
 def test_formats_and_write(tmp_path: Path, ne_linear: LinearModel) -> None:

@@ -39,6 +39,7 @@ P. Kundur, *Power System Stability and Control*, McGraw-Hill, 1994, sec. 12.2 an
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import re
@@ -239,47 +240,65 @@ class _Context:
 
 def classify_modes(md: ModalDecomposition, ctx: _Context) -> list[ModeKind]:
     """Kind of every mode (see the module docstring for the rule)."""
+    return list(_classify(md, ctx, np.abs(md.participation)))
+
+
+def _classify(md: ModalDecomposition, ctx: _Context, part: FloatArray) -> NDArray[np.object_]:
+    """Kinds of all modes as an object array, from ``part = |p|``.
+
+    Vectorized over the modes: the speed mode shapes of all electromechanical candidates are
+    normalised and split into coherent groups in one pass.
+    """
     lam = md.eigenvalues
-    part = np.abs(md.participation)
     total = part.sum(axis=0)
-    em_states = np.concatenate([ctx.angle_idx[ctx.angle_idx >= 0], ctx.speed_idx])
-    em_share = part[em_states].sum(axis=0) / np.where(total > 0, total, 1.0)
+    denom = np.where(total > 0, total, 1.0)
+    em_states = _em_states(ctx)
+    em_share = part[em_states].sum(axis=0) / denom
     rotor = np.zeros(ctx.state_kind.size, dtype=bool)
     rotor[em_states] = True
     other = [ctx.state_kind == kind for kind in np.unique(ctx.state_kind[~rotor])]
     other_share = (
-        np.max([part[m].sum(axis=0) for m in other], axis=0) / np.where(total > 0, total, 1.0)
+        np.max([part[m].sum(axis=0) for m in other], axis=0) / denom
         if other
         else np.zeros(lam.size)
     )
     f_hz = np.abs(lam.imag) / (2 * np.pi)
-    kinds: list[ModeKind] = []
-    inertia_total = ctx.inertia.sum()
+    real = (np.abs(lam.imag) <= REAL_TOL) | (np.abs(lam) <= ZERO_EIGENVALUE)
+    in_band = (f_hz >= EM_BAND_HZ[0]) & (f_hz <= EM_BAND_HZ[1])
+    dominant = (em_share >= EM_MIN_FRACTION) & (em_share > other_share)
+    em = np.flatnonzero(~real & in_band & dominant)
+    # speed mode shapes of the candidates, relative to each one's largest entry
+    shape = md.right[np.ix_(ctx.speed_idx, em)]
+    rel = shape / shape[np.argmax(np.abs(shape), axis=0), np.arange(em.size)]
+    swing = np.abs(rel) >= SWING_MIN
+    inertia, inertia_total = ctx.inertia[:, None], ctx.inertia.sum()
+    share_same = np.where(swing & (rel.real > 0), inertia, 0.0).sum(axis=0) / inertia_total
+    share_opp = np.where(swing & (rel.real <= 0), inertia, 0.0).sum(axis=0) / inertia_total
     split = np.zeros(lam.size)  # smaller coherent group's share of the inertia, per EM mode
-    for i in range(lam.size):
-        if abs(lam[i].imag) <= REAL_TOL or abs(lam[i]) <= ZERO_EIGENVALUE:
-            kinds.append("real")
-            continue
-        in_band = EM_BAND_HZ[0] <= f_hz[i] <= EM_BAND_HZ[1]
-        dominant = em_share[i] >= EM_MIN_FRACTION and em_share[i] > other_share[i]
-        if not (in_band and dominant):
-            kinds.append("control")
-            continue
-        shape = md.right[ctx.speed_idx, i]
-        k = int(np.argmax(np.abs(shape)))
-        rel = shape / shape[k]
-        swing = np.abs(rel) >= SWING_MIN
-        same = swing & (rel.real > 0)
-        opposite = swing & (rel.real <= 0)
-        share_same = ctx.inertia[same].sum() / inertia_total
-        share_opp = ctx.inertia[opposite].sum() / inertia_total
-        split[i] = min(share_same, share_opp)
-        kinds.append("inter-area" if split[i] >= INTERAREA_MIN_INERTIA else "local")
-    if "inter-area" not in kinds and split.max() >= FALLBACK_MIN_INERTIA:
+    split[em] = np.minimum(share_same, share_opp)
+    kinds = np.full(lam.size, "control", dtype=object)
+    kinds[real] = "real"
+    kinds[em] = np.where(split[em] >= INTERAREA_MIN_INERTIA, "inter-area", "local")
+    if not np.any(kinds == "inter-area") and split.max(initial=0.0) >= FALLBACK_MIN_INERTIA:
         best = int(np.argmax(split))
-        for i in (best, int(np.argmin(np.abs(lam - np.conj(lam[best]))))):  # and its conjugate
-            kinds[i] = "inter-area"
+        kinds[best] = "inter-area"
+        kinds[int(np.argmin(np.abs(lam - np.conj(lam[best]))))] = "inter-area"  # its conjugate
     return kinds
+
+
+def _em_states(ctx: _Context) -> IntArray:
+    """Indices of the rotor angle and speed states."""
+    return np.concatenate([ctx.angle_idx[ctx.angle_idx >= 0], ctx.speed_idx])
+
+
+@functools.lru_cache(maxsize=64)
+def _parse_state_names(state_names: tuple[str, ...]) -> tuple[IntArray, NDArray[np.str_]]:
+    """Machine number and kind (name without the machine tag) of every state, read-only."""
+    gen = state_generators(state_names)
+    kind = np.array([_GEN_RE.split(name)[0] for name in state_names])
+    gen.flags.writeable = False
+    kind.flags.writeable = False
+    return gen, kind
 
 
 def _context(system: Any) -> _Context:
@@ -290,12 +309,13 @@ def _context(system: Any) -> _Context:
             f"system: mode tables need a LinearModel (missing {missing}); for a bare matrix use "
             "modal_decomposition or participation_factors"
         )
+    state_gen, state_kind = _parse_state_names(tuple(system.state_names))
     return _Context(
         machines=np.asarray(system.machine_numbers, dtype=np.int64),
         angle_idx=np.asarray(system.angle_idx, dtype=np.int64),
         speed_idx=np.asarray(system.speed_idx, dtype=np.int64),
-        state_gen=state_generators(system.state_names),
-        state_kind=np.array([_GEN_RE.split(name)[0] for name in system.state_names]),
+        state_gen=state_gen,
+        state_kind=state_kind,
         inertia=np.asarray(system.machine_inertia, dtype=np.float64),
     )
 
@@ -306,7 +326,11 @@ def generator_participation(md: ModalDecomposition, ctx: _Context) -> FloatArray
     Every state belongs to one machine (its rotor, its exciter, its PSS), so each column sums
     to 1.
     """
-    part = np.abs(md.participation)
+    return _generator_participation(ctx, np.abs(md.participation))
+
+
+def _generator_participation(ctx: _Context, part: FloatArray) -> FloatArray:
+    """:func:`generator_participation` from ``part = |p|``."""
     onehot = (ctx.state_gen[None, :] == ctx.machines[:, None]).astype(np.float64)
     per_gen = onehot @ part
     total = per_gen.sum(axis=0)
@@ -444,51 +468,51 @@ def mode_table(system: Any, *, decomposition: ModalDecomposition | None = None) 
     """
     ctx = _context(system)
     md = decomposition if decomposition is not None else modal_decomposition(system)
-    kinds = classify_modes(md, ctx)
-    gen_part = generator_participation(md, ctx)
+    part = np.abs(md.participation)
+    kinds = _classify(md, ctx, part)
+    gen_part = _generator_participation(ctx, part)
     lam = md.eigenvalues
     keep = np.flatnonzero(lam.imag >= -REAL_TOL)
     shape = md.right[np.ix_(ctx.speed_idx, keep)]
     biggest = np.argmax(np.abs(shape), axis=0)
     peak = shape[biggest, np.arange(keep.size)]
     shape = shape / np.where(np.abs(peak) > 0, peak, 1.0)
-    part = np.abs(md.participation[:, keep])
-    em_states = np.concatenate([ctx.angle_idx[ctx.angle_idx >= 0], ctx.speed_idx])
-    n_keep = keep.size
-    head = np.column_stack(
-        [
-            lam.real[keep],
-            np.maximum(lam.imag[keep], 0.0),
-            np.maximum(lam.imag[keep], 0.0) / (2 * np.pi),
-            np.abs(lam[keep]),
-            damping_ratio(lam[keep]),
-        ]
-    )
-    per_machine = np.hstack(
-        [gen_part[:, keep].T, np.abs(shape).T, np.rad2deg(np.angle(shape)).T]
-    ).reshape(n_keep, -1)
-    em_fraction = part[em_states].sum(axis=0) / np.maximum(part.sum(axis=0), 1e-300)
+    part_keep = part[:, keep]
+    em_fraction = part_keep[_em_states(ctx)].sum(axis=0) / np.maximum(part_keep.sum(axis=0), 1e-300)
+    lam_keep = lam[keep]
+    imag = np.maximum(lam_keep.imag, 0.0)
+    zeta = damping_ratio(lam_keep)
+    order = np.lexsort((imag / (2 * np.pi), zeta))  # by zeta, then frequency
+    mode = keep[order]
     machines = [int(k) for k in ctx.machines]
+    # every float column in one block, in the frame's order after ``kind`` and ``dominant_gen``
+    # (one block and three inserts: building the frame column by column took a third of the
+    # table's time)
+    floats = np.column_stack(
+        [
+            lam_keep.real,
+            imag,
+            imag / (2 * np.pi),
+            np.abs(lam_keep),
+            zeta,
+            em_fraction,
+            gen_part[:, keep].T,
+            np.abs(shape).T,
+            np.rad2deg(np.angle(shape)).T,
+        ]
+    )[order]
     columns = (
-        [f"participation_g{k}" for k in machines]
+        ["real", "imag", "freq_hz", "omega_n_rad_s", "zeta", "em_fraction"]
+        + [f"participation_g{k}" for k in machines]
         + [f"shape_mag_g{k}" for k in machines]
         + [f"shape_deg_g{k}" for k in machines]
     )
-    order = np.lexsort((head[:, 2], head[:, 4]))  # by zeta, then frequency
-    # one DataFrame from columns already in order: building and concatenating four frames and
-    # reordering them took a third of the table's time
-    data: dict[str, Any] = {"mode": keep[order]}
-    for j, name in enumerate(("real", "imag", "freq_hz", "omega_n_rad_s", "zeta")):
-        data[name] = head[order, j]
-    data["kind"] = [kinds[keep[i]] for i in order]
-    data["dominant_gen"] = ctx.machines[np.argmax(gen_part[:, keep], axis=0)][order]
-    data["em_fraction"] = em_fraction[order]
-    block = per_machine[order]
-    for j, name in enumerate(columns):
-        data[name] = block[:, j]
-    frame = pd.DataFrame(data)
+    frame = pd.DataFrame(floats, columns=columns, copy=False)
+    frame.insert(0, "mode", mode)
+    frame.insert(6, "kind", kinds[mode].tolist())
+    frame.insert(7, "dominant_gen", ctx.machines[np.argmax(gen_part[:, mode], axis=0)])
     return ModeTable(
         frame=frame,
-        machines=tuple(int(k) for k in ctx.machines),
+        machines=tuple(machines),
         decomposition=md,
     )
