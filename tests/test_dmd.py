@@ -188,6 +188,21 @@ def test_tls_matches_the_projector_definition() -> None:
     assert np.max(np.abs(exact.discrete_eigenvalues - res.discrete_eigenvalues)) > 1e-4
 
 
+def test_tls_singular_values_from_the_gram_matrix_or_the_svd() -> None:
+    # a noisy window: X is well conditioned and its singular values come from the Gram block
+    Y = noisy(Y20, 4)
+    res = estimate_modes(Y, DT_S, method="tls", rank=6)
+    sv = np.linalg.svd(Y[:, :-1], compute_uv=False)
+    assert sv[-1] > 1e-3 * sv[0]
+    np.testing.assert_allclose(res.singular_values, sv, rtol=1e-12)
+    # noise-free rank-6 data in 20 channels: the Gram block has lost the small values; the SVD
+    # gives them, and with them the numerical rank
+    clean = estimate_modes(Y20, DT_S, method="tls")
+    sv_clean = np.linalg.svd(Y20[:, :-1], compute_uv=False)
+    np.testing.assert_allclose(clean.singular_values, sv_clean, rtol=1e-12, atol=1e-14 * sv[0])
+    assert clean.rank == int(np.count_nonzero(sv_clean > 1e-10 * sv_clean[0]))
+
+
 def test_fb_matches_the_principal_square_root() -> None:
     Y = noisy(Y20, 3)
     X, Yp = Y[:, :-1], Y[:, 1:]

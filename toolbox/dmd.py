@@ -344,32 +344,58 @@ def _exact(Yp: DataArray, r: int, svd: tuple[DataArray, FloatArray, DataArray]) 
     return _Reduced(_complex(mu), _complex(w), Ur, lift)
 
 
-def _leading_right_vectors(Z: DataArray, r: int) -> DataArray:
-    """The ``r`` leading right singular vectors of ``Z`` (columns), orthonormal.
+#: Smallest eigenvalue of a Gram matrix, relative to its largest, down to which its square roots
+#: stand for the singular values (``sigma_min >= 1e-3 sigma_max``: error below ``1e-12
+#: sigma_max``); below it the Gram matrix has lost the digits and the SVD is used.
+GRAM_FLOOR = 1e-6
 
-    For a wide ``Z`` (rows < columns) from the Hermitian eigen-decomposition of the small Gram
-    matrix ``Z Z^H = U S^2 U^H``: ``V_r = Z^H U_r S_r^-1``; faster than the SVD of ``Z`` at the
-    sizes of a DMD window. Only the subspace of ``V_r`` enters TLS DMD (``P = V_r V_r^H``).
-    Should the ``r``-th squared singular value fall below ``1e-12`` of the largest (where the
-    Gram matrix loses the digits) the SVD is used.
+
+def _gram(X: DataArray, Yp: DataArray) -> DataArray | None:
+    """``Z Z^H`` of ``Z = [X; Y']`` for a wide ``Z`` (rows < columns), else None."""
+    Z = np.vstack((X, Yp))
+    if Z.shape[0] >= Z.shape[1]:
+        return None
+    gram: DataArray = Z @ Z.conj().T
+    return gram
+
+
+def _singular_values(X: DataArray, gram: DataArray | None) -> FloatArray:
+    """Singular values of ``X``, descending: from its Gram block ``X X^H`` (the top-left block
+    of ``gram``) when that is well conditioned (``GRAM_FLOOR``), else from the SVD."""
+    if gram is not None:
+        evals = np.linalg.eigvalsh(gram[: X.shape[0], : X.shape[0]])[::-1]
+        if evals[0] > 0.0 and evals[-1] > GRAM_FLOOR * evals[0]:
+            return np.asarray(np.sqrt(evals), dtype=np.float64)
+    return np.linalg.svd(X.T, compute_uv=False).astype(np.float64, copy=False)
+
+
+def _leading_subspace(
+    X: DataArray, Yp: DataArray, r: int, gram: DataArray | None
+) -> tuple[DataArray, DataArray]:
+    """``X V_r`` and ``Y' V_r``, ``V_r`` the ``r`` leading right singular vectors of
+    ``Z = [X; Y']`` (orthonormal columns).
+
+    For a wide ``Z`` from the Hermitian eigen-decomposition of its Gram matrix
+    ``Z Z^H = U S^2 U^H``: ``V_r = Z^H U_r S_r^-1``, so ``Z V_r = (Z Z^H) U_r S_r^-1`` needs
+    neither ``V_r`` nor a product with the long snapshot dimension; faster than the SVD of ``Z``
+    at the sizes of a DMD window. Only the subspace of ``V_r`` enters TLS DMD
+    (``P = V_r V_r^H``). Should the ``r``-th squared singular value fall below ``1e-12`` of the
+    largest (where the Gram matrix loses the digits) the SVD is used.
     """
-    rows, cols = Z.shape
-    if rows < cols:
-        evals, U = np.linalg.eigh(Z @ Z.conj().T)
+    if gram is not None:
+        evals, U = np.linalg.eigh(gram)
         top = evals[::-1][:r]
         if top[-1] > 1e-12 * top[0] and top[-1] > 0.0:
-            Ur = U[:, ::-1][:, :r]
-            V: DataArray = (Z.conj().T @ Ur) / np.sqrt(top)
-            return V
-    _, _, Zh = _thin_svd(Z)
-    return Zh[:r].conj().T
+            ZV = (gram @ U[:, ::-1][:, :r]) / np.sqrt(top)
+            return ZV[: X.shape[0]], ZV[X.shape[0] :]
+    _, _, Zh = _thin_svd(np.vstack((X, Yp)))
+    Vr = Zh[:r].conj().T
+    return X @ Vr, Yp @ Vr
 
 
-def _tls(X: DataArray, Yp: DataArray, r: int) -> _Reduced:
+def _tls(X: DataArray, Yp: DataArray, r: int, gram: DataArray | None) -> _Reduced:
     """TLS DMD: exact DMD of ``X P``, ``Y' P``; ``P = V_r V_r^H`` from the SVD of ``[X; Y']``."""
-    Vr = _leading_right_vectors(np.vstack((X, Yp)), r)  # (m, r)
-    XV = X @ Vr  # X P = XV Vr^H
-    YV = Yp @ Vr
+    XV, YV = _leading_subspace(X, Yp, r, gram)  # X P = XV Vr^H, Y' P = YV Vr^H
     Ua, sa, Qh = _thin_svd(XV)  # X P = Ua Sa (Vr Qa)^H
     # Y' P (Vr Qa) Sa^-1 = YV Qa Sa^-1
     lift = (YV @ Qh.conj().T) / sa
@@ -527,19 +553,19 @@ def estimate_modes(
         d = 1
 
     X, Yp = data[:, :-1], data[:, 1:]
+    gram = None
     if chosen == "tls":
         svd = None
-        # The values only: TLS decomposes [X; Y'] itself.
-        singular_values: FloatArray = np.linalg.svd(X.T, compute_uv=False).astype(
-            np.float64, copy=False
-        )
+        # The values only: TLS decomposes [X; Y'] itself, whose Gram matrix holds X X^H.
+        gram = _gram(X, Yp)
+        singular_values: FloatArray = _singular_values(X, gram)
     else:
         svd = _thin_svd(X)
         singular_values = svd[1]
     r = _truncation_rank(r_in, singular_values, rows=X.shape[0], columns=X.shape[1], rank_tol=tol)
 
     if svd is None:
-        reduced = _tls(X, Yp, r)
+        reduced = _tls(X, Yp, r, gram)
     elif chosen == "fb":
         reduced = _fb(Yp, r, svd, tol)
     else:
