@@ -11,6 +11,12 @@ Measures, warm, the median over ``--runs`` repetitions of
 4. ``andes (EIG)``, if ANDES is installed: its eigenvalue analysis of ``ieee39_full.xlsx``
    after one power flow and one excluded first EIG call.
 
+With ANDES, (1) and (4) are timed *interleaved*: each round calls both once (the order
+alternating), so that the two calls of a round see the same load. The ratio ANDES/ours is
+printed three ways: of the medians, of the minima (each side's least-disturbed call), and the
+median of the per-round (paired) ratios with its 10-90 % range, the figure that holds still when
+other processes share the cores.
+
 Run with ``python benchmarks/bench_linearize.py [--runs N] [--json PATH]``.
 """
 
@@ -25,7 +31,7 @@ import statistics
 import sys
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -33,7 +39,7 @@ from typing import Any
 import numpy as np
 import scipy
 import scipy.linalg
-from _common import time_calls, write_json  # benchmarks/ is on sys.path when run
+from _common import time_calls, time_interleaved, write_json  # benchmarks/ on sys.path
 
 from toolbox.case import Case, PssData, load_case
 from toolbox.dynamics import build_model
@@ -44,6 +50,8 @@ from toolbox.loadflow import LoadFlowResult, solve_load_flow
 WARMUP_CALLS = 3
 #: Fewest timed runs accepted, so that a median means something.
 MIN_RUNS = 20
+#: Default timed runs (rounds of the paired ours/ANDES timing).
+DEFAULT_RUNS = 60
 #: ANDES case of the IEEE-39 system with dynamic models.
 ANDES_CASE = "ieee39/ieee39_full.xlsx"
 #: Environment variables that change which BLAS kernels and how many threads run.
@@ -116,15 +124,51 @@ def _model_and_eig(case: Case, pss: PssData, lf: LoadFlowResult) -> int:
     return lin.n_states
 
 
-def bench_ours(*, runs: int) -> list[Timing]:
-    """Time this toolbox's pipeline on the 94-state New England model."""
+@dataclass(frozen=True)
+class Paired:
+    """The interleaved timing of ``ours (model)`` and ``andes (EIG)``.
+
+    Attributes
+    ----------
+    ours_s, andes_s : list of float
+        Per-round times (s), round ``k`` of both taken back to back.
+    """
+
+    ours_s: list[float]
+    andes_s: list[float]
+
+    def ratios(self) -> dict[str, float]:
+        """ANDES/ours: of the medians, of the minima, and the paired ratios' median, 10 % and
+        90 % quantiles."""
+        paired = np.asarray(self.andes_s) / np.asarray(self.ours_s)
+        return {
+            "medians": statistics.median(self.andes_s) / statistics.median(self.ours_s),
+            "minima": min(self.andes_s) / min(self.ours_s),
+            "paired_median": float(np.median(paired)),
+            "paired_p10": float(np.quantile(paired, 0.1)),
+            "paired_p90": float(np.quantile(paired, 0.9)),
+        }
+
+
+def _ours_model_call() -> tuple[Callable[[], int], int]:
+    """The timed ``ours (model)`` call and its number of states."""
     case = load_case("new-england")
     pss = representative_pss()
     lf = solve_load_flow(case)
-    states = _model_and_eig(case, pss, lf)
+    return (lambda: _model_and_eig(case, pss, lf)), _model_and_eig(case, pss, lf)
+
+
+def bench_ours(*, runs: int, model_times: Sequence[float] | None = None) -> list[Timing]:
+    """Time this toolbox's pipeline on the 94-state New England model (``model_times``: the
+    ``ours (model)`` times taken already, interleaved with ANDES)."""
+    case = load_case("new-england")
+    pss = representative_pss()
+    lf = solve_load_flow(case)
+    call, states = _ours_model_call()
     model = build_model(case, pss=pss, load_flow=lf)
 
-    model_times = time_calls(lambda: _model_and_eig(case, pss, lf), runs=runs, warmup=WARMUP_CALLS)
+    if model_times is None:
+        model_times = time_calls(call, runs=runs, warmup=WARMUP_CALLS)
     full_times = time_calls(
         lambda: _model_and_eig(case, pss, solve_load_flow(case)), runs=runs, warmup=WARMUP_CALLS
     )
@@ -136,8 +180,9 @@ def bench_ours(*, runs: int) -> list[Timing]:
     ]
 
 
-def bench_andes(*, runs: int) -> tuple[Timing, dict[str, Any]] | None:
-    """Time ANDES's EIG routine on its IEEE-39 case; ``None`` if ANDES is not installed.
+def bench_andes(*, runs: int) -> tuple[Timing, dict[str, Any], Paired] | None:
+    """Time ANDES's EIG routine on its IEEE-39 case, interleaved with ``ours (model)``;
+    ``None`` if ANDES is not installed.
 
     The power flow is solved once and the first EIG call (which initializes the time-domain
     models and evaluates the Jacobians) is excluded; the timed calls then reduce the algebraic
@@ -163,7 +208,8 @@ def bench_andes(*, runs: int) -> tuple[Timing, dict[str, Any]] | None:
         if not system.EIG.run():
             raise RuntimeError(f"ANDES EIG failed on {ANDES_CASE!r}")
         first_s = time.perf_counter() - start
-        times = time_calls(system.EIG.run, runs=runs, warmup=0)
+        ours, _ = _ours_model_call()
+        ours_times, times = time_interleaved([ours, system.EIG.run], runs=runs, warmup=WARMUP_CALLS)
     states = int(np.asarray(system.EIG.As).shape[0])
     extra = {
         "andes_version": andes.__version__,
@@ -177,7 +223,7 @@ def bench_andes(*, runs: int) -> tuple[Timing, dict[str, Any]] | None:
             if model.n > 0 and len(model.states) > 0
         },
     }
-    return summarize("andes (EIG)", states, times), extra
+    return summarize("andes (EIG)", states, times), extra, Paired(ours_times, times)
 
 
 def environment_info() -> dict[str, Any]:
@@ -233,7 +279,10 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     """Command-line options."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--runs", type=int, default=30, help=f"timed runs per row (>= {MIN_RUNS}, default 30)"
+        "--runs",
+        type=int,
+        default=DEFAULT_RUNS,
+        help=f"timed runs per row (>= {MIN_RUNS}, default {DEFAULT_RUNS})",
     )
     parser.add_argument("--json", type=Path, default=None, help="also write the numbers here")
     args = parser.parse_args(argv)
@@ -245,16 +294,18 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the benchmark, print the table and the ratios, optionally write JSON."""
     args = parse_args(argv)
-    timings = bench_ours(runs=args.runs)
     andes_result = bench_andes(runs=args.runs)
+    paired = andes_result[2] if andes_result is not None else None
+    timings = bench_ours(runs=args.runs, model_times=paired.ours_s if paired else None)
     info = environment_info()  # after the imports, so that every loaded BLAS is listed
     print_header(info, runs=args.runs)
     print()
 
     ratios: dict[str, float] = {}
+    paired_ratios: dict[str, float] = {}
     andes_extra: dict[str, Any] | None = None
-    if andes_result is not None:
-        andes_timing, andes_extra = andes_result
+    if andes_result is not None and paired is not None:
+        andes_timing, andes_extra, _ = andes_result
         timings.append(andes_timing)
         by_what = {t.what: t for t in timings}
         for key in ("model", "full"):
@@ -263,6 +314,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             # the minima: each side's least-disturbed call, steadier than the medians when
             # other processes share the cores
             ratios[f"andes/ours ({key}, minima)"] = andes_timing.min_ms / ours.min_ms
+        paired_ratios = paired.ratios()
     print_table(timings)
     print()
     model, jac = timings[0], timings[2]
@@ -277,6 +329,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         for name, ratio in ratios.items():
             kind = "minima" if "minima" in name else "medians"
             print(f"{name.replace(', minima', '')}: {ratio:.2f} ({kind}; target >= 5)")
+        pr = paired_ratios
+        print(
+            f"andes/ours (model), paired over {args.runs} interleaved rounds: median "
+            f"{pr['paired_median']:.2f}, 10-90 % {pr['paired_p10']:.2f}-{pr['paired_p90']:.2f} "
+            f"(target >= 5; median / target {pr['paired_median'] / 5:.2f})"
+        )
         print(
             f"andes {andes_extra['andes_version']}, {andes_extra['case']}: "
             f"{andes_timing.states} states in the reduced state matrix "
@@ -294,6 +352,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "runs": args.runs,
             "timings": [asdict(t) for t in timings],
             "ratios_median": ratios,
+            "ratios_paired_model": paired_ratios,
             "andes": andes_extra,
         }
         write_json(args.json, payload)
