@@ -194,15 +194,19 @@ class _Subspace:
     def build(cls, problem: H2Problem, pattern: BoolArray) -> _Subspace:
         m = problem.shape[1]
         out = []
+        built: dict[bytes, FloatArray] = {}  # rows with the same support share one basis
         for row in pattern:
-            idx = np.flatnonzero(row)
-            if idx.size == 0:
-                out.append(np.zeros((m, 0)))
-                continue
-            ns = _left_null(problem.blind[idx])
-            e = np.zeros((m, ns.shape[1]))
-            e[idx] = ns
-            out.append(e)
+            key = np.packbits(row).tobytes()
+            if key not in built:
+                idx = np.flatnonzero(row)
+                if idx.size == 0:
+                    built[key] = np.zeros((m, 0))
+                else:
+                    ns = _left_null(problem.blind[idx])
+                    e = np.zeros((m, ns.shape[1]))
+                    e[idx] = ns
+                    built[key] = e
+            out.append(built[key])
         return cls(tuple(out))
 
     @property
@@ -219,15 +223,20 @@ class _Subspace:
     def preconditioner(self, x_model: FloatArray, shift: float) -> _Preconditioner:
         """The Anderson–Moore model ``d (x_model + shift I)`` restricted to each row, factorized."""
         factors: list[Any] = []
+        done: dict[int, Any] = {}  # one factorization per distinct basis (shared rows)
         for e in self.bases:
             if not e.shape[1]:
                 factors.append(None)
                 continue
-            h = e.T @ x_model @ e
-            # the state covariance of a stiff model is nearly singular: a relative floor keeps
-            # this preconditioner (only) well posed
-            h[np.diag_indices_from(h)] += shift + PRECONDITIONER_FLOOR * np.trace(h) / e.shape[1]
-            factors.append(scipy.linalg.cho_factor(h))
+            if id(e) not in done:
+                h = e.T @ x_model @ e
+                # the state covariance of a stiff model is nearly singular: a relative floor
+                # keeps this preconditioner (only) well posed
+                h[np.diag_indices_from(h)] += (
+                    shift + PRECONDITIONER_FLOOR * np.trace(h) / e.shape[1]
+                )
+                done[id(e)] = scipy.linalg.cho_factor(h)
+            factors.append(done[id(e)])
         return _Preconditioner(self.bases, tuple(factors))
 
 
@@ -564,10 +573,17 @@ class _Groups:
         return cls(block, tuple(members), np.array(local, dtype=bool))
 
     def norms(self, g: FloatArray) -> FloatArray:
+        if not self.block:  # one entry per group, row by row: |g_ij|
+            return np.abs(g).ravel()
         return np.array([np.linalg.norm(g[r, cols]) for r, cols in self.members])
 
     def shrink(self, v: FloatArray, thresholds: FloatArray) -> FloatArray:
         """Prox of ``sum_b t_b ||G_b||`` (soft thresholding, by block)."""
+        if not self.block:  # entrywise soft thresholding, the groups being the entries in order
+            t = thresholds.reshape(v.shape)
+            mag = np.abs(v)
+            keep = mag > t
+            return np.where(keep, (1.0 - t / np.where(keep, mag, 1.0)) * v, 0.0)
         out = np.zeros_like(v)
         for (r, cols), t in zip(self.members, thresholds, strict=True):
             blk = v[r, cols]
