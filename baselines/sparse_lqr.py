@@ -602,22 +602,30 @@ class _ArchitectureStep:
 
     def __init__(self, groups: _Groups, shape: tuple[int, int], blind: FloatArray) -> None:
         self.groups = groups
+        self.shape = shape
         self.v = cp.Parameter(shape)
-        self.t = cp.Parameter(len(groups.members), nonneg=True)
         self.g = cp.Variable(shape)
-        penalties = [
-            self.t[i] * cp.norm(self.g[r, cols], 2) for i, (r, cols) in enumerate(groups.members)
-        ]
+        penalty: cp.Expression
+        if groups.block:
+            self.t = cp.Parameter(len(groups.members), nonneg=True)
+            penalties = [
+                self.t[i] * cp.norm(self.g[r, cols], 2)
+                for i, (r, cols) in enumerate(groups.members)
+            ]
+            penalty = cp.sum(cp.hstack(penalties))
+        else:
+            # one weighted l1 term: a sum of single-entry norms compiled in seconds for the
+            # full-state gain (372 groups), this in milliseconds
+            self.t = cp.Parameter(shape, nonneg=True)
+            penalty = cp.sum(cp.multiply(self.t, cp.abs(self.g)))
         constraints = [self.g @ blind == 0] if blind.size else []
-        objective = cp.Minimize(
-            cp.sum(cp.hstack(penalties)) + 0.5 * cp.sum_squares(self.g - self.v)
-        )
+        objective = cp.Minimize(penalty + 0.5 * cp.sum_squares(self.g - self.v))
         self.prob = cp.Problem(objective, constraints)
         self.solve_s = 0.0
 
     def __call__(self, v: FloatArray, thresholds: FloatArray) -> FloatArray:
         self.v.value = v
-        self.t.value = thresholds
+        self.t.value = thresholds if self.groups.block else thresholds.reshape(self.shape)
         start = time.perf_counter()
         self.prob.solve(solver=cp.CLARABEL)
         self.solve_s = time.perf_counter() - start
