@@ -64,6 +64,7 @@ method of multipliers", Found. Trends Mach. Learn. 3(1), 2011.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -270,7 +271,11 @@ def _dot(a: FloatArray, b: FloatArray) -> float:
 
 @dataclass(frozen=True)
 class _Local:
-    """``J``, its gradient and Hessian-vector products at one stabilizing ``K`` (Schur cached)."""
+    """``J``, its gradient and Hessian-vector products at one stabilizing ``K`` (Schur cached).
+
+    The cost needs the Schur form and ``L``; ``P`` and with it the gradient are solved for
+    when first asked (a rejected line-search trial never asks).
+    """
 
     problem: H2Problem
     K: FloatArray
@@ -278,9 +283,9 @@ class _Local:
     b_z: FloatArray  # Z^T B
     m_z: FloatArray  # M Z
     l_z: FloatArray  # Z^T L Z
-    p_z: FloatArray  # Z^T P Z
+    q_z: FloatArray  # Z^T (Q + M^T K^T R K M) Z
+    kmz: FloatArray  # K M Z
     cost: float
-    grad: FloatArray  # unprojected dJ/dK
 
     @classmethod
     def at(cls, problem: H2Problem, K: FloatArray) -> _Local | None:
@@ -293,9 +298,22 @@ class _Local:
         q_z = z.T @ problem.plant.q @ z + problem.rho * kmz.T @ kmz
         b2z = z.T @ problem.plant.b2
         l_z = _sylvester(t, -(b2z @ b2z.T), transpose=False)
-        p_z = _sylvester(t, -q_z, transpose=True)
-        grad = 2.0 * (problem.rho * kmz - b_z.T @ p_z) @ l_z @ m_z.T
-        return cls(problem, K, t, b_z, m_z, l_z, p_z, float(np.sum(q_z * l_z)), grad)
+        return cls(problem, K, t, b_z, m_z, l_z, q_z, kmz, float(np.sum(q_z * l_z)))
+
+    @functools.cached_property
+    def p_z(self) -> FloatArray:
+        """``Z^T P Z``."""
+        return _sylvester(self.t, -self.q_z, transpose=True)
+
+    @functools.cached_property
+    def c_z(self) -> FloatArray:
+        """``Z^T P B - rho (K M Z)^T``, shape ``(r, p)``."""
+        return np.asarray(self.p_z @ self.b_z - self.problem.rho * self.kmz.T, dtype=np.float64)
+
+    @functools.cached_property
+    def grad(self) -> FloatArray:
+        """Unprojected ``dJ/dK = 2 (R K M - B^T P) L M^T``."""
+        return np.asarray(-2.0 * (self.c_z.T @ self.l_z) @ self.m_z.T, dtype=np.float64)
 
     @property
     def x_model(self) -> FloatArray:
@@ -345,15 +363,26 @@ class _Objective:
             cost += 0.5 * self.shift * float(np.sum((K - self.center) ** 2))
         return cost
 
-    def local(self, K: FloatArray) -> tuple[_Local, float, FloatArray] | None:
-        loc = _Local.at(self.problem, K)
-        if loc is None:
-            return None
-        phi, g = loc.cost, loc.grad
+    def phi(self, K: FloatArray, loc: _Local) -> float:
+        """``phi(K)`` from the local model ``loc`` of ``J`` at ``K``."""
+        phi = loc.cost
         if self.shift and self.center is not None:
             phi += 0.5 * self.shift * float(np.sum((K - self.center) ** 2))
+        return phi
+
+    def local(
+        self, K: FloatArray, loc: _Local | None = None
+    ) -> tuple[_Local, float, FloatArray] | None:
+        """``(J's local model, phi, projected gradient)`` at ``K``, or None if ``K`` does not
+        stabilize; ``loc``: the local model of ``J`` at ``K`` already computed (it does not
+        depend on the shift or the center)."""
+        loc = _Local.at(self.problem, K) if loc is None else loc
+        if loc is None:
+            return None
+        g = loc.grad
+        if self.shift and self.center is not None:
             g = g + self.shift * (K - self.center)
-        return loc, phi, self.space.project(g)
+        return loc, self.phi(K, loc), self.space.project(g)
 
 
 def _newton_direction(
@@ -387,11 +416,28 @@ def _newton_direction(
 
 
 def _minimize(
-    obj: _Objective, K0: FloatArray, *, max_iter: int, tol: float, max_cg: int = MAX_CG
-) -> tuple[FloatArray, float, int]:
-    """Newton-CG with backtracking on ``obj`` from the stabilizing ``K0``; ``(K, phi, iters)``."""
-    K = obj.space.project(K0)
-    state = obj.local(K)
+    obj: _Objective,
+    K0: FloatArray,
+    *,
+    max_iter: int,
+    tol: float,
+    max_cg: int = MAX_CG,
+    start: _Local | None = None,
+) -> tuple[FloatArray, float, int, _Local]:
+    """Newton-CG with backtracking on ``obj`` from the stabilizing ``K0``.
+
+    Returns ``(K, phi, iters, local model of J at K)``. ``start``: the local model of ``J`` at
+    ``K0`` when the caller has it (an ADMM ``K``-step starts where the previous one stopped),
+    ``K0`` being in the subspace already; otherwise ``K0`` is projected on it first. The line
+    search tries the steps ``1, 1/2, 1/4, ...``; each trial costs a Schur form and one Lyapunov
+    solve (the cost), the second solve and the gradient are made for the accepted trial only.
+    """
+    if start is None:
+        K = obj.space.project(K0)
+        state = obj.local(K)
+    else:
+        K = start.K
+        state = obj.local(K, start)
     if state is None:
         raise ControllerError("K0: the initial gain does not stabilize the swing dynamics")
     it = 0
@@ -406,15 +452,16 @@ def _minimize(
             slope = _dot(g, d)
         if -slope <= 2.0 * tol * max(abs(phi), 1e-300):
             break
-        # Backtracking on the full local model (Schur form, both Lyapunov solutions and the
-        # gradient) rather than on the cost alone: the accepted trial is the next iterate's
-        # state, which saves one Schur decomposition and one Sylvester solve per iteration.
+        # Backtracking on the local model (Schur form and L: the cost); the accepted trial's
+        # model, completed with P and the gradient, is the next iterate's state: no Schur form
+        # is recomputed, and a rejected trial costs no second Lyapunov solve.
         step = 1.0
         nxt = None
         while step >= MIN_STEP:
-            trial = obj.local(K + step * d)
-            if trial is not None and trial[1] <= phi + ARMIJO * step * slope:
-                nxt = trial
+            k_trial = K + step * d
+            trial = _Local.at(obj.problem, k_trial)
+            if trial is not None and obj.phi(k_trial, trial) <= phi + ARMIJO * step * slope:
+                nxt = obj.local(k_trial, trial)
                 break
             step *= 0.5
         if nxt is None:
@@ -423,7 +470,7 @@ def _minimize(
         state = nxt
         if step == 1.0 and phi - state[1] <= tol * max(abs(phi), 1e-300):
             break  # a full step that gains less than the precision of the cost
-    return K, state[1], it
+    return K, state[1], it, state[0]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -525,7 +572,7 @@ def structured_h2(
             "K0: the initial gain (projected on the pattern and the blind gains) does not "
             "stabilize the swing dynamics"
         )
-    k, cost, iters = _minimize(obj, k0, max_iter=max_iter, tol=tol)
+    k, cost, iters, _ = _minimize(obj, k0, max_iter=max_iter, tol=tol)
     k = np.where(mask, k, 0.0)
     ev = problem.evaluate(k)
     grad = ev.gradient if ev.gradient is not None else np.zeros(shape)
@@ -648,6 +695,9 @@ class _AdmmState:
     lam: FloatArray
     rho: float
     iterations: int = 0
+    #: The local model of ``J`` at ``K`` (Schur form, Lyapunov solutions), when known: the next
+    #: ADMM ``K``-step starts from it instead of recomputing it.
+    local: _Local | None = None
 
 
 def _admm(
@@ -660,13 +710,15 @@ def _admm(
 ) -> _AdmmState:
     """ADMM rounds for one ``gamma`` (normalized problem), from ``state``."""
     dense = _Subspace.build(problem, np.ones(problem.shape, dtype=bool))
-    K, G, lam, rho = state.K, state.G, state.lam, state.rho
+    K, G, lam, rho, loc = state.K, state.G, state.lam, state.rho, state.local
     n_el = float(np.sqrt(K.size))
     it = 0
     while it < config.admm_max_iter:
         it += 1
         obj = _Objective(problem, dense, shift=rho, center=G - lam / rho)
-        K, _, _ = _minimize(obj, K, max_iter=config.admm_steps, tol=1e-14, max_cg=config.admm_cg)
+        K, _, _, loc = _minimize(
+            obj, K, max_iter=config.admm_steps, tol=1e-14, max_cg=config.admm_cg, start=loc
+        )
         g_old = G
         G = groups.shrink(K + lam / rho, gamma * weights / rho)
         lam = lam + rho * (K - G)
@@ -680,7 +732,7 @@ def _admm(
             rho *= 2.0
         elif s > 10.0 * r:
             rho /= 2.0
-    return _AdmmState(K, G, lam, rho, state.iterations + it)
+    return _AdmmState(K, G, lam, rho, state.iterations + it, loc)
 
 
 def gamma_max(problem: H2Problem, *, config: SparseConfig | None = None) -> float:
@@ -888,7 +940,7 @@ class _PathSolver:
             convex_s=self.convex.solve_s,
             started=started,
         )
-        return design, _AdmmState(state.K, state.G, state.lam, state.rho)
+        return design, _AdmmState(state.K, state.G, state.lam, state.rho, local=state.local)
 
 
 def _centralized(problem: H2Problem, K0: FloatArray | None, config: SparseConfig) -> SparseDesign:
