@@ -73,8 +73,8 @@ import cvxpy as cp
 import numpy as np
 import pandas as pd
 import scipy.linalg
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import lapack
 
 from baselines.lqr import ClosedLoopSpectrum, H2Problem
 from toolbox.controllers import ControllerError
@@ -97,6 +97,7 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+IntArray = NDArray[np.int64]
 
 #: Armijo constant of the line searches.
 ARMIJO = 1e-4
@@ -307,7 +308,7 @@ class _Local:
 
     @functools.cached_property
     def c_z(self) -> FloatArray:
-        """``Z^T P B - rho (K M Z)^T``, shape ``(r, p)``."""
+        """``Z^T P B - rho (K M Z)^T``, shape ``(r, p)``: the low-rank factor of :meth:`hessp`."""
         return np.asarray(self.p_z @ self.b_z - self.problem.rho * self.kmz.T, dtype=np.float64)
 
     @functools.cached_property
@@ -321,31 +322,171 @@ class _Local:
         return 2.0 * self.problem.rho * self.m_z @ self.l_z @ self.m_z.T
 
     def hessp(self, d: FloatArray) -> FloatArray:
-        """``d/ds grad J(K + s D)`` at ``s = 0`` (unprojected)."""
+        """``d/ds grad J(K + s D)`` at ``s = 0`` (unprojected).
+
+        With ``dT = -B_z D M_z`` (rank ``p``, the rows of ``K``) the right-hand sides are
+        ``B_z (D M_z L_z) + (.)^T`` and ``C_z (D M_z) + (.)^T``, ``C_z = P_z B_z - rho (K M_z)^T``;
+        every product is with a ``p``-row factor, none of size ``r x r x r`` (the Lyapunov solves
+        are the only cubic work).
+        """
         rho = self.problem.rho
-        bdm = self.b_z @ d @ self.m_z  # -dT
-        s1 = bdm @ self.l_z
+        dm = d @ self.m_z  # (p, r)
+        s1 = self.b_z @ (dm @ self.l_z)
         l_d = _sylvester(self.t, s1 + s1.T, transpose=False)
-        w = self.p_z @ bdm - rho * self.m_z.T @ self.K.T @ d @ self.m_z
+        w = self.c_z @ dm
         p_d = _sylvester(self.t, w + w.T, transpose=True)
-        kmz = self.K @ self.m_z
         return np.asarray(
-            2.0 * (rho * d @ self.m_z - self.b_z.T @ p_d) @ self.l_z @ self.m_z.T
-            + 2.0 * (rho * kmz - self.b_z.T @ self.p_z) @ l_d @ self.m_z.T,
+            2.0 * ((rho * dm - self.b_z.T @ p_d) @ self.l_z - self.c_z.T @ l_d) @ self.m_z.T,
             dtype=np.float64,
         )
 
 
 def _sylvester(t: FloatArray, rhs: FloatArray, *, transpose: bool) -> FloatArray:
-    """``T X + X T^T = rhs`` (``transpose=False``) or ``T^T X + X T = rhs``, symmetrized."""
+    """``T X + X T^T = rhs`` (``transpose=False``) or ``T^T X + X T = rhs``, symmetric ``rhs``.
+
+    ``T`` is the real Schur form of a Hurwitz matrix, so both equations have one solution, and
+    it is symmetric. The transposed equation is the plain one in reversed coordinates: with
+    ``J`` the exchange matrix, ``U = J T^T J`` is upper quasi-triangular again and
+    ``T^T X + X T = rhs`` is ``U Y + Y U^T = J rhs J`` with ``X = J Y J``.
+    """
     if transpose:
-        x, scale, info = lapack.dtrsyl(t, t, rhs, trana="T", tranb="N")
-    else:
-        x, scale, info = lapack.dtrsyl(t, t, rhs, trana="N", tranb="T")
-    if info < 0:  # pragma: no cover - argument error inside LAPACK
-        raise RuntimeError(f"dtrsyl failed with info {info}")
-    x = x / scale
-    return np.asarray(0.5 * (x + x.T), dtype=np.float64)
+        u = np.ascontiguousarray(t[::-1, ::-1].T)
+        y = _lyapunov_schur(u, np.ascontiguousarray(rhs[::-1, ::-1]))
+        return np.ascontiguousarray(y[::-1, ::-1])
+    return _lyapunov_schur(np.ascontiguousarray(t), np.ascontiguousarray(rhs))
+
+
+@njit(cache=True, inline="always")
+def _solve_small(a: FloatArray, rhs: FloatArray, n: int) -> None:  # pragma: no cover - numba
+    """``a[:n, :n] x = rhs[:n]`` in place (``rhs`` becomes ``x``), Gaussian elimination with
+    partial pivoting; ``n <= 4``."""
+    for c in range(n):
+        p = c
+        big = abs(a[c, c])
+        for r in range(c + 1, n):
+            if abs(a[r, c]) > big:
+                big = abs(a[r, c])
+                p = r
+        if p != c:
+            for k in range(n):
+                a[c, k], a[p, k] = a[p, k], a[c, k]
+            rhs[c], rhs[p] = rhs[p], rhs[c]
+        for r in range(c + 1, n):
+            f = a[r, c] / a[c, c]
+            for k in range(c, n):
+                a[r, k] -= f * a[c, k]
+            rhs[r] -= f * rhs[c]
+    for c in range(n - 1, -1, -1):
+        acc = rhs[c]
+        for k in range(c + 1, n):
+            acc -= a[c, k] * rhs[k]
+        rhs[c] = acc / a[c, c]
+
+
+@njit(cache=True)
+def _schur_blocks(u: FloatArray) -> tuple[IntArray, IntArray]:  # pragma: no cover - numba
+    """First index and size (1 or 2) of each diagonal block of a real Schur form."""
+    n = u.shape[0]
+    starts = np.empty(n, np.int64)
+    sizes = np.empty(n, np.int64)
+    nb = 0
+    i = 0
+    while i < n:
+        starts[nb] = i
+        sizes[nb] = 2 if i + 1 < n and u[i + 1, i] != 0.0 else 1
+        i += sizes[nb]
+        nb += 1
+    return starts[:nb], sizes[:nb]
+
+
+@njit(cache=True, inline="always")
+def _block_row_rhs(
+    u: FloatArray, c: FloatArray, x: FloatArray, r: FloatArray, k0: int, k1: int
+) -> None:  # pragma: no cover - numba
+    """``r[p, b] = C[a, b] - sum_{t >= k1} U[a, t] X[t, b]`` for the rows ``a = k0 + p`` of a
+    block row: the columns ``b >= k1`` from the rows solved before; ``C`` only for ``b < k1``."""
+    n = u.shape[0]
+    for p in range(k1 - k0):
+        ia = k0 + p
+        for b in range(k0, n):
+            r[p, b] = c[ia, b]
+        for t in range(k1, n):
+            coef = u[ia, t]
+            if coef != 0.0:
+                for b in range(k1, n):
+                    r[p, b] -= coef * x[t, b]
+
+
+@njit(cache=True, inline="always")
+def _solve_block(
+    u: FloatArray, r: FloatArray, k0: int, sk: int, l0: int, sl: int, v: FloatArray, a: FloatArray
+) -> None:  # pragma: no cover - numba
+    """``U_kk X_kl + X_kl U_ll^T = r[:, l-block]`` into ``v`` (entry ``(p, q)`` at
+    ``p * sl + q``; ``a``: 4 x 4 workspace); a symmetric diagonal block is symmetrized."""
+    m = sk * sl
+    a[:m, :m] = 0.0
+    for p in range(sk):
+        for q in range(sl):
+            e = p * sl + q
+            v[e] = r[p, l0 + q]
+            for pp in range(sk):
+                a[e, pp * sl + q] += u[k0 + p, k0 + pp]
+            for qq in range(sl):
+                a[e, p * sl + qq] += u[l0 + q, l0 + qq]
+    if m == 1:
+        v[0] = v[0] / a[0, 0]
+        return
+    _solve_small(a, v, m)
+    if k0 == l0 and sk == 2:
+        mean = 0.5 * (v[1] + v[2])
+        v[1] = mean
+        v[2] = mean
+
+
+@njit(cache=True)
+def _lyapunov_schur(u: FloatArray, c: FloatArray) -> FloatArray:  # pragma: no cover - numba
+    """Symmetric ``X`` with ``U X + X U^T = C``: ``U`` upper quasi-triangular, ``C`` symmetric.
+
+    Bartels–Stewart back substitution on the 1x1 / 2x2 diagonal blocks of ``U``, from the last
+    block row up, computing the upper triangle only (``X`` is symmetric: each block is mirrored
+    at once). With ``k``, ``l >= k`` block indices,
+
+    ``U_kk X_kl + X_kl U_ll^T = C_kl - sum_{i>k} U_ki X_il - sum_{j>l} X_kj U_lj^T``,
+
+    a 1, 2 or 4 unknown system. The first sum of a block row is one row-times-matrix product
+    over the rows already solved; the second is accumulated column block by column block as
+    the row is solved from the right. Half the work of LAPACK's general ``dtrsyl`` (which solves
+    for every entry) and none of its per-entry dot-product calls.
+    """
+    n = u.shape[0]
+    ut = np.ascontiguousarray(u.T)
+    starts, sizes = _schur_blocks(u)
+    x = np.zeros((n, n))
+    r = np.empty((2, n))
+    v = np.zeros(4)
+    a = np.zeros((4, 4))
+    for kb in range(starts.size - 1, -1, -1):
+        k0, sk = starts[kb], sizes[kb]
+        _block_row_rhs(u, c, x, r, k0, k0 + sk)
+        for lb in range(starts.size - 1, kb - 1, -1):
+            l0, sl = starts[lb], sizes[lb]
+            if lb == kb:  # X[t, b] = X[b, t] for t > k-block: this block row's, all solved
+                for p in range(sk):
+                    for q in range(sl):
+                        acc = 0.0
+                        for t in range(k0 + sk, n):
+                            acc += u[k0 + p, t] * x[l0 + q, t]
+                        r[p, l0 + q] -= acc
+            _solve_block(u, r, k0, sk, l0, sl, v, a)
+            for p in range(sk):
+                for q in range(sl):
+                    val = v[p * sl + q]
+                    x[k0 + p, l0 + q] = val
+                    x[l0 + q, k0 + p] = val
+                    if lb > kb:  # the second sum, for the columns left of this block
+                        for b in range(k0, l0):
+                            r[p, b] -= val * ut[l0 + q, b]
+    return x
 
 
 @dataclass(frozen=True)

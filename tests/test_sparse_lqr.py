@@ -12,6 +12,7 @@ from baselines.sparse_lqr import (
     NotDesignableError,
     SparseConfig,
     SparsePath,
+    _sylvester,
     gamma_max,
     single_link_search,
     sparse_lqr,
@@ -223,3 +224,23 @@ def test_not_designable_is_named(outage_1_2: H2Problem) -> None:
     with pytest.raises(NotDesignableError, match=r"no stabilizing gain found .*\(open-loop max Re "
                        r"0\.0562 1/s.* not designable"):  # fmt: skip
         stabilizing_gain(outage_1_2, margin=2.0)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 6, 40])
+@pytest.mark.parametrize("transpose", [False, True])
+def test_lyapunov_solver_on_the_schur_form(n: int, transpose: bool) -> None:
+    # the compiled Bartels-Stewart solver of the H2 steps against scipy's Lyapunov solver, on
+    # Hurwitz matrices with 1x1 and 2x2 diagonal blocks in their real Schur form
+    rng = np.random.default_rng(n)
+    a = rng.standard_normal((n, n)) - 2.5 * np.sqrt(n) * np.eye(n)
+    if n >= 2:
+        a[:2, :2] = [[-1.0, 3.0], [-3.0, -1.0]]  # a complex pair at least
+    t, _ = scipy.linalg.schur(a, output="real")
+    c = rng.standard_normal((n, n))
+    c = c + c.T
+    x = _sylvester(t, c, transpose=transpose)
+    ref = scipy.linalg.solve_continuous_lyapunov(t.T if transpose else t, c)
+    np.testing.assert_allclose(x, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+    assert np.array_equal(x, x.T)
+    if n >= 2:
+        assert np.any(np.diag(t, -1) != 0.0)  # the 2x2 blocks were exercised
