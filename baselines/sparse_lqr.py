@@ -32,6 +32,9 @@ Algorithm, one ``gamma``
    same support, scaled toward 0 until it does) and never increases the cost. PMU problems
    converge in 10–20 Newton steps; full-state patterns are stiff and nonconvex, and there
    polishing may stop at ``polish_max_iter``.
+   Along a path, a support met at an earlier ``gamma`` (the local-only support of the
+   largest ``gamma`` values, typically) is not polished again when the earlier optimum costs
+   no more than the new start: the design takes that optimum.
 
 The Newton solver (:func:`structured_h2` and the ADMM ``K``-step): the gradient and the
 Hessian-vector products of ``J`` come from Lyapunov equations that share one real Schur form of
@@ -997,8 +1000,16 @@ def _finish(
     admm_iterations: int,
     convex_s: float,
     started: float,
+    polished: dict[bytes, StructuredResult] | None = None,
 ) -> SparseDesign:
-    """Support of ``K_sparse``, polishing from it (or from ``fallback`` on the support)."""
+    """Support of ``K_sparse``, polishing from it (or from ``fallback`` on the support).
+
+    ``polished``: the best polished result of each support met earlier on the path (updated).
+    A support met before whose polished cost is at or below this start's is not polished
+    again: its optimum is the one found (polishing from the new start would redo up to
+    ``polish_max_iter`` Newton steps to reach it, or stop short of it); the design records
+    that result with no polishing steps.
+    """
     s = gain_scale(problem)
     normalized = np.abs(K_sparse) * s[None, :]
     big = normalized.max(initial=0.0)
@@ -1013,8 +1024,16 @@ def _finish(
         while not np.isfinite(problem.evaluate(shrink * start, gradient=False).cost):
             shrink *= 0.5
         start = shrink * start
-    pol = structured_h2(problem, pattern, K0=start, tol=config.polish_tol,
-                        max_iter=config.polish_max_iter)  # fmt: skip
+    key = np.packbits(pattern).tobytes()
+    earlier = None if polished is None else polished.get(key)
+    start_cost = problem.evaluate(start, gradient=False).cost
+    if earlier is not None and earlier.cost <= start_cost:
+        pol = dataclasses.replace(earlier, start_cost=earlier.cost, iterations=0)
+    else:
+        pol = structured_h2(problem, pattern, K0=start, tol=config.polish_tol,
+                            max_iter=config.polish_max_iter)  # fmt: skip
+        if polished is not None and (earlier is None or pol.cost < earlier.cost):
+            polished[key] = pol
     k = np.where(pattern, pol.K, 0.0)
     return SparseDesign(
         gamma=float(gamma),
@@ -1049,6 +1068,7 @@ class _PathSolver:
             base[self.groups.local] = 0.0
         self.base = base
         self.convex = _ArchitectureStep(self.groups, problem.shape, self.scaled.blind)
+        self.polished: dict[bytes, StructuredResult] = {}  # by support, along the path
 
     def initial_state(self, K0: FloatArray) -> _AdmmState:
         k = self.scaled.project(K0 * self.s[None, :])
@@ -1080,6 +1100,7 @@ class _PathSolver:
             admm_iterations=state.iterations,
             convex_s=self.convex.solve_s,
             started=started,
+            polished=self.polished,
         )
         return design, _AdmmState(state.K, state.G, state.lam, state.rho, local=state.local)
 

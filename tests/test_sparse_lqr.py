@@ -244,3 +244,17 @@ def test_lyapunov_solver_on_the_schur_form(n: int, transpose: bool) -> None:
     assert np.array_equal(x, x.T)
     if n >= 2:
         assert np.any(np.diag(t, -1) != 0.0)  # the 2x2 blocks were exercised
+
+
+def test_path_polishes_a_repeated_support_once(pmu: H2Problem) -> None:
+    # above gamma_max every point of the path has the local-only support: the first is polished,
+    # the others take its optimum (no Newton steps) unless their own start is cheaper
+    top = gamma_max(pmu)
+    path = sparse_lqr_path(pmu, gammas=[1.5 * top, 2.0 * top, 3.0 * top])
+    first, *rest = path.designs
+    assert first.links == 0 and first.polish_iterations > 0
+    for d in rest:
+        assert np.array_equal(d.pattern, first.pattern)
+        assert d.polish_iterations == 0 and d.polish_start_cost == d.cost == first.cost
+        assert np.array_equal(d.K, first.K)
+        assert d.cost <= d.cost_unpolished
