@@ -51,14 +51,29 @@ def _blas_threads() -> str:
     return ", ".join(f"{i['internal_api']} {i['num_threads']} threads" for i in threadpool_info())
 
 
-def _path_runs(problem: Any, count: int, runs: int) -> tuple[list[float], SparsePath]:
-    times, path = [], None
+def _path_runs(problem: Any, count: int, runs: int) -> tuple[list[float], list[float], SparsePath]:
+    """Wall-clock and CPU seconds of ``runs`` paths, and the last path.
+
+    The CPU time (this process's, BLAS threads included) is the steadier figure on shared
+    cores: a path that waits for a core takes longer on the wall clock, not in CPU time.
+    """
+    times, cpu, path = [], [], None
     for _ in range(runs):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         path = sparse_lqr_path(problem, count=count)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     assert path is not None
-    return times, path
+    return times, cpu, path
+
+
+def _time_line(what: str, times: list[float], cpu: list[float]) -> str:
+    med, cmed = statistics.median(times), statistics.median(cpu)
+    return (
+        f"{what}: wall median {med:.1f} s, min {min(times):.1f} s; CPU median {cmed:.1f} s over "
+        f"{len(times)} runs (target {TARGET_S:g} s; median / target: wall {med / TARGET_S:.2f}, "
+        f"CPU {cmed / TARGET_S:.2f})"
+    )
 
 
 def _table(frame: pd.DataFrame) -> str:
@@ -92,7 +107,7 @@ def main() -> None:
         report[f"lqr_{'all' if acts == 'all' else '4-7'}"] = d.to_record()
 
     pmu = h2_problem(plant)
-    times, path = _path_runs(pmu, args.count, max(1, args.runs))
+    times, cpu, path = _path_runs(pmu, args.count, max(1, args.runs))
     solves = [d.convex_solve_s for d in path.designs]
     c = path.centralized
     vs_lqr = 100 * (c.cost / report["lqr_4-7"]["h2_cost"] - 1)
@@ -100,11 +115,7 @@ def main() -> None:
         f"\nPMU output feedback, generators 4-7: centralized H2 cost {c.cost:.6g} "
         f"(loss vs LQR 4-7 {vs_lqr:.2f} %)"
     )
-    print(
-        f"path of {len(path.designs)} gamma values (+ gamma = 0): median "
-        f"{statistics.median(times):.2f} s, min {min(times):.2f} s over {len(times)} runs "
-        f"(target {TARGET_S:g} s; median / target {statistics.median(times) / TARGET_S:.2f})"
-    )
+    print(_time_line(f"path of {len(path.designs)} gamma values (+ gamma = 0)", times, cpu))
     warm = statistics.median(solves[1:] or solves)
     print(
         f"one convex solve (architecture step, {pmu.shape[0] * pmu.shape[1]} variables, "
@@ -114,6 +125,7 @@ def main() -> None:
     print(_table(path.table()))
     report["pmu_path"] = {
         "times_s": times,
+        "cpu_s": cpu,
         "convex_cold_s": solves[0],
         "convex_warm_median_s": warm,
         **path.to_record(),
@@ -147,15 +159,11 @@ def main() -> None:
 
     if args.state:
         state = h2_problem(plant, feedback="state")
-        times_s, spath = _path_runs(state, args.count, max(1, args.state_runs))
-        med = statistics.median(times_s)
-        print(
-            f"\nfull-state feedback, generators 4-7: path of {len(spath.designs)} gamma values: "
-            f"median {med:.1f} s, min {min(times_s):.1f} s over {len(times_s)} runs (target "
-            f"{TARGET_S:g} s; median / target {med / TARGET_S:.2f})"
-        )
+        times_s, cpu_s, spath = _path_runs(state, args.count, max(1, args.state_runs))
+        what = f"full-state feedback, generators 4-7: path of {len(spath.designs)} gamma values"
+        print("\n" + _time_line(what, times_s, cpu_s))
         print(_table(spath.table()))
-        report["state_path"] = {"times_s": times_s, **spath.to_record()}
+        report["state_path"] = {"times_s": times_s, "cpu_s": cpu_s, **spath.to_record()}
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(report, fh, indent=2, default=float)
