@@ -32,6 +32,9 @@ Algorithm, one ``gamma``
    same support, scaled toward 0 until it does) and never increases the cost. PMU problems
    converge in 10–20 Newton steps; full-state patterns are stiff and nonconvex, and there
    polishing may stop at ``polish_max_iter``.
+   Along a path, a support met at an earlier ``gamma`` (the local-only support of the
+   largest ``gamma`` values, typically) is not polished again when the earlier optimum costs
+   no more than the new start: the design takes that optimum.
 
 The Newton solver (:func:`structured_h2` and the ADMM ``K``-step): the gradient and the
 Hessian-vector products of ``J`` come from Lyapunov equations that share one real Schur form of
@@ -64,6 +67,7 @@ method of multipliers", Found. Trends Mach. Learn. 3(1), 2011.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -72,8 +76,8 @@ import cvxpy as cp
 import numpy as np
 import pandas as pd
 import scipy.linalg
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import lapack
 
 from baselines.lqr import ClosedLoopSpectrum, H2Problem
 from toolbox.controllers import ControllerError
@@ -96,6 +100,7 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+IntArray = NDArray[np.int64]
 
 #: Armijo constant of the line searches.
 ARMIJO = 1e-4
@@ -194,15 +199,19 @@ class _Subspace:
     def build(cls, problem: H2Problem, pattern: BoolArray) -> _Subspace:
         m = problem.shape[1]
         out = []
+        built: dict[bytes, FloatArray] = {}  # rows with the same support share one basis
         for row in pattern:
-            idx = np.flatnonzero(row)
-            if idx.size == 0:
-                out.append(np.zeros((m, 0)))
-                continue
-            ns = _left_null(problem.blind[idx])
-            e = np.zeros((m, ns.shape[1]))
-            e[idx] = ns
-            out.append(e)
+            key = np.packbits(row).tobytes()
+            if key not in built:
+                idx = np.flatnonzero(row)
+                if idx.size == 0:
+                    built[key] = np.zeros((m, 0))
+                else:
+                    ns = _left_null(problem.blind[idx])
+                    e = np.zeros((m, ns.shape[1]))
+                    e[idx] = ns
+                    built[key] = e
+            out.append(built[key])
         return cls(tuple(out))
 
     @property
@@ -219,15 +228,20 @@ class _Subspace:
     def preconditioner(self, x_model: FloatArray, shift: float) -> _Preconditioner:
         """The Anderson–Moore model ``d (x_model + shift I)`` restricted to each row, factorized."""
         factors: list[Any] = []
+        done: dict[int, Any] = {}  # one factorization per distinct basis (shared rows)
         for e in self.bases:
             if not e.shape[1]:
                 factors.append(None)
                 continue
-            h = e.T @ x_model @ e
-            # the state covariance of a stiff model is nearly singular: a relative floor keeps
-            # this preconditioner (only) well posed
-            h[np.diag_indices_from(h)] += shift + PRECONDITIONER_FLOOR * np.trace(h) / e.shape[1]
-            factors.append(scipy.linalg.cho_factor(h))
+            if id(e) not in done:
+                h = e.T @ x_model @ e
+                # the state covariance of a stiff model is nearly singular: a relative floor
+                # keeps this preconditioner (only) well posed
+                h[np.diag_indices_from(h)] += (
+                    shift + PRECONDITIONER_FLOOR * np.trace(h) / e.shape[1]
+                )
+                done[id(e)] = scipy.linalg.cho_factor(h)
+            factors.append(done[id(e)])
         return _Preconditioner(self.bases, tuple(factors))
 
 
@@ -261,7 +275,11 @@ def _dot(a: FloatArray, b: FloatArray) -> float:
 
 @dataclass(frozen=True)
 class _Local:
-    """``J``, its gradient and Hessian-vector products at one stabilizing ``K`` (Schur cached)."""
+    """``J``, its gradient and Hessian-vector products at one stabilizing ``K`` (Schur cached).
+
+    The cost needs the Schur form and ``L``; ``P`` and with it the gradient are solved for
+    when first asked (a rejected line-search trial never asks).
+    """
 
     problem: H2Problem
     K: FloatArray
@@ -269,9 +287,9 @@ class _Local:
     b_z: FloatArray  # Z^T B
     m_z: FloatArray  # M Z
     l_z: FloatArray  # Z^T L Z
-    p_z: FloatArray  # Z^T P Z
+    q_z: FloatArray  # Z^T (Q + M^T K^T R K M) Z
+    kmz: FloatArray  # K M Z
     cost: float
-    grad: FloatArray  # unprojected dJ/dK
 
     @classmethod
     def at(cls, problem: H2Problem, K: FloatArray) -> _Local | None:
@@ -284,9 +302,22 @@ class _Local:
         q_z = z.T @ problem.plant.q @ z + problem.rho * kmz.T @ kmz
         b2z = z.T @ problem.plant.b2
         l_z = _sylvester(t, -(b2z @ b2z.T), transpose=False)
-        p_z = _sylvester(t, -q_z, transpose=True)
-        grad = 2.0 * (problem.rho * kmz - b_z.T @ p_z) @ l_z @ m_z.T
-        return cls(problem, K, t, b_z, m_z, l_z, p_z, float(np.sum(q_z * l_z)), grad)
+        return cls(problem, K, t, b_z, m_z, l_z, q_z, kmz, float(np.sum(q_z * l_z)))
+
+    @functools.cached_property
+    def p_z(self) -> FloatArray:
+        """``Z^T P Z``."""
+        return _sylvester(self.t, -self.q_z, transpose=True)
+
+    @functools.cached_property
+    def c_z(self) -> FloatArray:
+        """``Z^T P B - rho (K M Z)^T``, shape ``(r, p)``: the low-rank factor of :meth:`hessp`."""
+        return np.asarray(self.p_z @ self.b_z - self.problem.rho * self.kmz.T, dtype=np.float64)
+
+    @functools.cached_property
+    def grad(self) -> FloatArray:
+        """Unprojected ``dJ/dK = 2 (R K M - B^T P) L M^T``."""
+        return np.asarray(-2.0 * (self.c_z.T @ self.l_z) @ self.m_z.T, dtype=np.float64)
 
     @property
     def x_model(self) -> FloatArray:
@@ -294,31 +325,171 @@ class _Local:
         return 2.0 * self.problem.rho * self.m_z @ self.l_z @ self.m_z.T
 
     def hessp(self, d: FloatArray) -> FloatArray:
-        """``d/ds grad J(K + s D)`` at ``s = 0`` (unprojected)."""
+        """``d/ds grad J(K + s D)`` at ``s = 0`` (unprojected).
+
+        With ``dT = -B_z D M_z`` (rank ``p``, the rows of ``K``) the right-hand sides are
+        ``B_z (D M_z L_z) + (.)^T`` and ``C_z (D M_z) + (.)^T``, ``C_z = P_z B_z - rho (K M_z)^T``;
+        every product is with a ``p``-row factor, none of size ``r x r x r`` (the Lyapunov solves
+        are the only cubic work).
+        """
         rho = self.problem.rho
-        bdm = self.b_z @ d @ self.m_z  # -dT
-        s1 = bdm @ self.l_z
+        dm = d @ self.m_z  # (p, r)
+        s1 = self.b_z @ (dm @ self.l_z)
         l_d = _sylvester(self.t, s1 + s1.T, transpose=False)
-        w = self.p_z @ bdm - rho * self.m_z.T @ self.K.T @ d @ self.m_z
+        w = self.c_z @ dm
         p_d = _sylvester(self.t, w + w.T, transpose=True)
-        kmz = self.K @ self.m_z
         return np.asarray(
-            2.0 * (rho * d @ self.m_z - self.b_z.T @ p_d) @ self.l_z @ self.m_z.T
-            + 2.0 * (rho * kmz - self.b_z.T @ self.p_z) @ l_d @ self.m_z.T,
+            2.0 * ((rho * dm - self.b_z.T @ p_d) @ self.l_z - self.c_z.T @ l_d) @ self.m_z.T,
             dtype=np.float64,
         )
 
 
 def _sylvester(t: FloatArray, rhs: FloatArray, *, transpose: bool) -> FloatArray:
-    """``T X + X T^T = rhs`` (``transpose=False``) or ``T^T X + X T = rhs``, symmetrized."""
+    """``T X + X T^T = rhs`` (``transpose=False``) or ``T^T X + X T = rhs``, symmetric ``rhs``.
+
+    ``T`` is the real Schur form of a Hurwitz matrix, so both equations have one solution, and
+    it is symmetric. The transposed equation is the plain one in reversed coordinates: with
+    ``J`` the exchange matrix, ``U = J T^T J`` is upper quasi-triangular again and
+    ``T^T X + X T = rhs`` is ``U Y + Y U^T = J rhs J`` with ``X = J Y J``.
+    """
     if transpose:
-        x, scale, info = lapack.dtrsyl(t, t, rhs, trana="T", tranb="N")
-    else:
-        x, scale, info = lapack.dtrsyl(t, t, rhs, trana="N", tranb="T")
-    if info < 0:  # pragma: no cover - argument error inside LAPACK
-        raise RuntimeError(f"dtrsyl failed with info {info}")
-    x = x / scale
-    return np.asarray(0.5 * (x + x.T), dtype=np.float64)
+        u = np.ascontiguousarray(t[::-1, ::-1].T)
+        y = _lyapunov_schur(u, np.ascontiguousarray(rhs[::-1, ::-1]))
+        return np.ascontiguousarray(y[::-1, ::-1])
+    return _lyapunov_schur(np.ascontiguousarray(t), np.ascontiguousarray(rhs))
+
+
+@njit(cache=True, inline="always")
+def _solve_small(a: FloatArray, rhs: FloatArray, n: int) -> None:  # pragma: no cover - numba
+    """``a[:n, :n] x = rhs[:n]`` in place (``rhs`` becomes ``x``), Gaussian elimination with
+    partial pivoting; ``n <= 4``."""
+    for c in range(n):
+        p = c
+        big = abs(a[c, c])
+        for r in range(c + 1, n):
+            if abs(a[r, c]) > big:
+                big = abs(a[r, c])
+                p = r
+        if p != c:
+            for k in range(n):
+                a[c, k], a[p, k] = a[p, k], a[c, k]
+            rhs[c], rhs[p] = rhs[p], rhs[c]
+        for r in range(c + 1, n):
+            f = a[r, c] / a[c, c]
+            for k in range(c, n):
+                a[r, k] -= f * a[c, k]
+            rhs[r] -= f * rhs[c]
+    for c in range(n - 1, -1, -1):
+        acc = rhs[c]
+        for k in range(c + 1, n):
+            acc -= a[c, k] * rhs[k]
+        rhs[c] = acc / a[c, c]
+
+
+@njit(cache=True)
+def _schur_blocks(u: FloatArray) -> tuple[IntArray, IntArray]:  # pragma: no cover - numba
+    """First index and size (1 or 2) of each diagonal block of a real Schur form."""
+    n = u.shape[0]
+    starts = np.empty(n, np.int64)
+    sizes = np.empty(n, np.int64)
+    nb = 0
+    i = 0
+    while i < n:
+        starts[nb] = i
+        sizes[nb] = 2 if i + 1 < n and u[i + 1, i] != 0.0 else 1
+        i += sizes[nb]
+        nb += 1
+    return starts[:nb], sizes[:nb]
+
+
+@njit(cache=True, inline="always")
+def _block_row_rhs(
+    u: FloatArray, c: FloatArray, x: FloatArray, r: FloatArray, k0: int, k1: int
+) -> None:  # pragma: no cover - numba
+    """``r[p, b] = C[a, b] - sum_{t >= k1} U[a, t] X[t, b]`` for the rows ``a = k0 + p`` of a
+    block row: the columns ``b >= k1`` from the rows solved before; ``C`` only for ``b < k1``."""
+    n = u.shape[0]
+    for p in range(k1 - k0):
+        ia = k0 + p
+        for b in range(k0, n):
+            r[p, b] = c[ia, b]
+        for t in range(k1, n):
+            coef = u[ia, t]
+            if coef != 0.0:
+                for b in range(k1, n):
+                    r[p, b] -= coef * x[t, b]
+
+
+@njit(cache=True, inline="always")
+def _solve_block(
+    u: FloatArray, r: FloatArray, k0: int, sk: int, l0: int, sl: int, v: FloatArray, a: FloatArray
+) -> None:  # pragma: no cover - numba
+    """``U_kk X_kl + X_kl U_ll^T = r[:, l-block]`` into ``v`` (entry ``(p, q)`` at
+    ``p * sl + q``; ``a``: 4 x 4 workspace); a symmetric diagonal block is symmetrized."""
+    m = sk * sl
+    a[:m, :m] = 0.0
+    for p in range(sk):
+        for q in range(sl):
+            e = p * sl + q
+            v[e] = r[p, l0 + q]
+            for pp in range(sk):
+                a[e, pp * sl + q] += u[k0 + p, k0 + pp]
+            for qq in range(sl):
+                a[e, p * sl + qq] += u[l0 + q, l0 + qq]
+    if m == 1:
+        v[0] = v[0] / a[0, 0]
+        return
+    _solve_small(a, v, m)
+    if k0 == l0 and sk == 2:
+        mean = 0.5 * (v[1] + v[2])
+        v[1] = mean
+        v[2] = mean
+
+
+@njit(cache=True)
+def _lyapunov_schur(u: FloatArray, c: FloatArray) -> FloatArray:  # pragma: no cover - numba
+    """Symmetric ``X`` with ``U X + X U^T = C``: ``U`` upper quasi-triangular, ``C`` symmetric.
+
+    Bartels–Stewart back substitution on the 1x1 / 2x2 diagonal blocks of ``U``, from the last
+    block row up, computing the upper triangle only (``X`` is symmetric: each block is mirrored
+    at once). With ``k``, ``l >= k`` block indices,
+
+    ``U_kk X_kl + X_kl U_ll^T = C_kl - sum_{i>k} U_ki X_il - sum_{j>l} X_kj U_lj^T``,
+
+    a 1, 2 or 4 unknown system. The first sum of a block row is one row-times-matrix product
+    over the rows already solved; the second is accumulated column block by column block as
+    the row is solved from the right. Half the work of LAPACK's general ``dtrsyl`` (which solves
+    for every entry) and none of its per-entry dot-product calls.
+    """
+    n = u.shape[0]
+    ut = np.ascontiguousarray(u.T)
+    starts, sizes = _schur_blocks(u)
+    x = np.zeros((n, n))
+    r = np.empty((2, n))
+    v = np.zeros(4)
+    a = np.zeros((4, 4))
+    for kb in range(starts.size - 1, -1, -1):
+        k0, sk = starts[kb], sizes[kb]
+        _block_row_rhs(u, c, x, r, k0, k0 + sk)
+        for lb in range(starts.size - 1, kb - 1, -1):
+            l0, sl = starts[lb], sizes[lb]
+            if lb == kb:  # X[t, b] = X[b, t] for t > k-block: this block row's, all solved
+                for p in range(sk):
+                    for q in range(sl):
+                        acc = 0.0
+                        for t in range(k0 + sk, n):
+                            acc += u[k0 + p, t] * x[l0 + q, t]
+                        r[p, l0 + q] -= acc
+            _solve_block(u, r, k0, sk, l0, sl, v, a)
+            for p in range(sk):
+                for q in range(sl):
+                    val = v[p * sl + q]
+                    x[k0 + p, l0 + q] = val
+                    x[l0 + q, k0 + p] = val
+                    if lb > kb:  # the second sum, for the columns left of this block
+                        for b in range(k0, l0):
+                            r[p, b] -= val * ut[l0 + q, b]
+    return x
 
 
 @dataclass(frozen=True)
@@ -336,15 +507,26 @@ class _Objective:
             cost += 0.5 * self.shift * float(np.sum((K - self.center) ** 2))
         return cost
 
-    def local(self, K: FloatArray) -> tuple[_Local, float, FloatArray] | None:
-        loc = _Local.at(self.problem, K)
-        if loc is None:
-            return None
-        phi, g = loc.cost, loc.grad
+    def phi(self, K: FloatArray, loc: _Local) -> float:
+        """``phi(K)`` from the local model ``loc`` of ``J`` at ``K``."""
+        phi = loc.cost
         if self.shift and self.center is not None:
             phi += 0.5 * self.shift * float(np.sum((K - self.center) ** 2))
+        return phi
+
+    def local(
+        self, K: FloatArray, loc: _Local | None = None
+    ) -> tuple[_Local, float, FloatArray] | None:
+        """``(J's local model, phi, projected gradient)`` at ``K``, or None if ``K`` does not
+        stabilize; ``loc``: the local model of ``J`` at ``K`` already computed (it does not
+        depend on the shift or the center)."""
+        loc = _Local.at(self.problem, K) if loc is None else loc
+        if loc is None:
+            return None
+        g = loc.grad
+        if self.shift and self.center is not None:
             g = g + self.shift * (K - self.center)
-        return loc, phi, self.space.project(g)
+        return loc, self.phi(K, loc), self.space.project(g)
 
 
 def _newton_direction(
@@ -378,11 +560,28 @@ def _newton_direction(
 
 
 def _minimize(
-    obj: _Objective, K0: FloatArray, *, max_iter: int, tol: float, max_cg: int = MAX_CG
-) -> tuple[FloatArray, float, int]:
-    """Newton-CG with backtracking on ``obj`` from the stabilizing ``K0``; ``(K, phi, iters)``."""
-    K = obj.space.project(K0)
-    state = obj.local(K)
+    obj: _Objective,
+    K0: FloatArray,
+    *,
+    max_iter: int,
+    tol: float,
+    max_cg: int = MAX_CG,
+    start: _Local | None = None,
+) -> tuple[FloatArray, float, int, _Local]:
+    """Newton-CG with backtracking on ``obj`` from the stabilizing ``K0``.
+
+    Returns ``(K, phi, iters, local model of J at K)``. ``start``: the local model of ``J`` at
+    ``K0`` when the caller has it (an ADMM ``K``-step starts where the previous one stopped),
+    ``K0`` being in the subspace already; otherwise ``K0`` is projected on it first. The line
+    search tries the steps ``1, 1/2, 1/4, ...``; each trial costs a Schur form and one Lyapunov
+    solve (the cost), the second solve and the gradient are made for the accepted trial only.
+    """
+    if start is None:
+        K = obj.space.project(K0)
+        state = obj.local(K)
+    else:
+        K = start.K
+        state = obj.local(K, start)
     if state is None:
         raise ControllerError("K0: the initial gain does not stabilize the swing dynamics")
     it = 0
@@ -397,15 +596,16 @@ def _minimize(
             slope = _dot(g, d)
         if -slope <= 2.0 * tol * max(abs(phi), 1e-300):
             break
-        # Backtracking on the full local model (Schur form, both Lyapunov solutions and the
-        # gradient) rather than on the cost alone: the accepted trial is the next iterate's
-        # state, which saves one Schur decomposition and one Sylvester solve per iteration.
+        # Backtracking on the local model (Schur form and L: the cost); the accepted trial's
+        # model, completed with P and the gradient, is the next iterate's state: no Schur form
+        # is recomputed, and a rejected trial costs no second Lyapunov solve.
         step = 1.0
         nxt = None
         while step >= MIN_STEP:
-            trial = obj.local(K + step * d)
-            if trial is not None and trial[1] <= phi + ARMIJO * step * slope:
-                nxt = trial
+            k_trial = K + step * d
+            trial = _Local.at(obj.problem, k_trial)
+            if trial is not None and obj.phi(k_trial, trial) <= phi + ARMIJO * step * slope:
+                nxt = obj.local(k_trial, trial)
                 break
             step *= 0.5
         if nxt is None:
@@ -414,7 +614,7 @@ def _minimize(
         state = nxt
         if step == 1.0 and phi - state[1] <= tol * max(abs(phi), 1e-300):
             break  # a full step that gains less than the precision of the cost
-    return K, state[1], it
+    return K, state[1], it, state[0]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -516,7 +716,7 @@ def structured_h2(
             "K0: the initial gain (projected on the pattern and the blind gains) does not "
             "stabilize the swing dynamics"
         )
-    k, cost, iters = _minimize(obj, k0, max_iter=max_iter, tol=tol)
+    k, cost, iters, _ = _minimize(obj, k0, max_iter=max_iter, tol=tol)
     k = np.where(mask, k, 0.0)
     ev = problem.evaluate(k)
     grad = ev.gradient if ev.gradient is not None else np.zeros(shape)
@@ -564,10 +764,17 @@ class _Groups:
         return cls(block, tuple(members), np.array(local, dtype=bool))
 
     def norms(self, g: FloatArray) -> FloatArray:
+        if not self.block:  # one entry per group, row by row: |g_ij|
+            return np.abs(g).ravel()
         return np.array([np.linalg.norm(g[r, cols]) for r, cols in self.members])
 
     def shrink(self, v: FloatArray, thresholds: FloatArray) -> FloatArray:
         """Prox of ``sum_b t_b ||G_b||`` (soft thresholding, by block)."""
+        if not self.block:  # entrywise soft thresholding, the groups being the entries in order
+            t = thresholds.reshape(v.shape)
+            mag = np.abs(v)
+            keep = mag > t
+            return np.where(keep, (1.0 - t / np.where(keep, mag, 1.0)) * v, 0.0)
         out = np.zeros_like(v)
         for (r, cols), t in zip(self.members, thresholds, strict=True):
             blk = v[r, cols]
@@ -586,22 +793,30 @@ class _ArchitectureStep:
 
     def __init__(self, groups: _Groups, shape: tuple[int, int], blind: FloatArray) -> None:
         self.groups = groups
+        self.shape = shape
         self.v = cp.Parameter(shape)
-        self.t = cp.Parameter(len(groups.members), nonneg=True)
         self.g = cp.Variable(shape)
-        penalties = [
-            self.t[i] * cp.norm(self.g[r, cols], 2) for i, (r, cols) in enumerate(groups.members)
-        ]
+        penalty: cp.Expression
+        if groups.block:
+            self.t = cp.Parameter(len(groups.members), nonneg=True)
+            penalties = [
+                self.t[i] * cp.norm(self.g[r, cols], 2)
+                for i, (r, cols) in enumerate(groups.members)
+            ]
+            penalty = cp.sum(cp.hstack(penalties))
+        else:
+            # one weighted l1 term: a sum of single-entry norms compiled in seconds for the
+            # full-state gain (372 groups), this in milliseconds
+            self.t = cp.Parameter(shape, nonneg=True)
+            penalty = cp.sum(cp.multiply(self.t, cp.abs(self.g)))
         constraints = [self.g @ blind == 0] if blind.size else []
-        objective = cp.Minimize(
-            cp.sum(cp.hstack(penalties)) + 0.5 * cp.sum_squares(self.g - self.v)
-        )
+        objective = cp.Minimize(penalty + 0.5 * cp.sum_squares(self.g - self.v))
         self.prob = cp.Problem(objective, constraints)
         self.solve_s = 0.0
 
     def __call__(self, v: FloatArray, thresholds: FloatArray) -> FloatArray:
         self.v.value = v
-        self.t.value = thresholds
+        self.t.value = thresholds if self.groups.block else thresholds.reshape(self.shape)
         start = time.perf_counter()
         self.prob.solve(solver=cp.CLARABEL)
         self.solve_s = time.perf_counter() - start
@@ -624,6 +839,9 @@ class _AdmmState:
     lam: FloatArray
     rho: float
     iterations: int = 0
+    #: The local model of ``J`` at ``K`` (Schur form, Lyapunov solutions), when known: the next
+    #: ADMM ``K``-step starts from it instead of recomputing it.
+    local: _Local | None = None
 
 
 def _admm(
@@ -636,13 +854,15 @@ def _admm(
 ) -> _AdmmState:
     """ADMM rounds for one ``gamma`` (normalized problem), from ``state``."""
     dense = _Subspace.build(problem, np.ones(problem.shape, dtype=bool))
-    K, G, lam, rho = state.K, state.G, state.lam, state.rho
+    K, G, lam, rho, loc = state.K, state.G, state.lam, state.rho, state.local
     n_el = float(np.sqrt(K.size))
     it = 0
     while it < config.admm_max_iter:
         it += 1
         obj = _Objective(problem, dense, shift=rho, center=G - lam / rho)
-        K, _, _ = _minimize(obj, K, max_iter=config.admm_steps, tol=1e-14, max_cg=config.admm_cg)
+        K, _, _, loc = _minimize(
+            obj, K, max_iter=config.admm_steps, tol=1e-14, max_cg=config.admm_cg, start=loc
+        )
         g_old = G
         G = groups.shrink(K + lam / rho, gamma * weights / rho)
         lam = lam + rho * (K - G)
@@ -656,7 +876,7 @@ def _admm(
             rho *= 2.0
         elif s > 10.0 * r:
             rho /= 2.0
-    return _AdmmState(K, G, lam, rho, state.iterations + it)
+    return _AdmmState(K, G, lam, rho, state.iterations + it, loc)
 
 
 def gamma_max(problem: H2Problem, *, config: SparseConfig | None = None) -> float:
@@ -780,8 +1000,16 @@ def _finish(
     admm_iterations: int,
     convex_s: float,
     started: float,
+    polished: dict[bytes, StructuredResult] | None = None,
 ) -> SparseDesign:
-    """Support of ``K_sparse``, polishing from it (or from ``fallback`` on the support)."""
+    """Support of ``K_sparse``, polishing from it (or from ``fallback`` on the support).
+
+    ``polished``: the best polished result of each support met earlier on the path (updated).
+    A support met before whose polished cost is at or below this start's is not polished
+    again: its optimum is the one found (polishing from the new start would redo up to
+    ``polish_max_iter`` Newton steps to reach it, or stop short of it); the design records
+    that result with no polishing steps.
+    """
     s = gain_scale(problem)
     normalized = np.abs(K_sparse) * s[None, :]
     big = normalized.max(initial=0.0)
@@ -796,8 +1024,16 @@ def _finish(
         while not np.isfinite(problem.evaluate(shrink * start, gradient=False).cost):
             shrink *= 0.5
         start = shrink * start
-    pol = structured_h2(problem, pattern, K0=start, tol=config.polish_tol,
-                        max_iter=config.polish_max_iter)  # fmt: skip
+    key = np.packbits(pattern).tobytes()
+    earlier = None if polished is None else polished.get(key)
+    start_cost = problem.evaluate(start, gradient=False).cost
+    if earlier is not None and earlier.cost <= start_cost:
+        pol = dataclasses.replace(earlier, start_cost=earlier.cost, iterations=0)
+    else:
+        pol = structured_h2(problem, pattern, K0=start, tol=config.polish_tol,
+                            max_iter=config.polish_max_iter)  # fmt: skip
+        if polished is not None and (earlier is None or pol.cost < earlier.cost):
+            polished[key] = pol
     k = np.where(pattern, pol.K, 0.0)
     return SparseDesign(
         gamma=float(gamma),
@@ -832,6 +1068,7 @@ class _PathSolver:
             base[self.groups.local] = 0.0
         self.base = base
         self.convex = _ArchitectureStep(self.groups, problem.shape, self.scaled.blind)
+        self.polished: dict[bytes, StructuredResult] = {}  # by support, along the path
 
     def initial_state(self, K0: FloatArray) -> _AdmmState:
         k = self.scaled.project(K0 * self.s[None, :])
@@ -863,8 +1100,9 @@ class _PathSolver:
             admm_iterations=state.iterations,
             convex_s=self.convex.solve_s,
             started=started,
+            polished=self.polished,
         )
-        return design, _AdmmState(state.K, state.G, state.lam, state.rho)
+        return design, _AdmmState(state.K, state.G, state.lam, state.rho, local=state.local)
 
 
 def _centralized(problem: H2Problem, K0: FloatArray | None, config: SparseConfig) -> SparseDesign:
