@@ -154,7 +154,7 @@ def _pmu_problem(case_name: str, actuated: tuple[int, ...]) -> H2Problem:
 
 
 _DESIGN_CACHE: list[Path] = []
-_CACHE_VERSION = 2
+_CACHE_VERSION = 3
 
 
 @contextmanager
