@@ -1,8 +1,8 @@
 """Classical wide-area damping controllers, the references the DDPG agent is compared against.
 
 Built on ``toolbox`` only; every design ends in a gain the one closed-loop evaluator uses
-unchanged (a :class:`~toolbox.controllers.StaticGain` for the PMU designs ``u = -K y``), with a
-frozen result object recording how it was designed.
+unchanged (a :class:`~toolbox.control.controllers.StaticGain` for the PMU designs ``u = -K y``),
+with a frozen result object recording how it was designed.
 
 - ``baselines.lqr``: the shared H2 problem (``Q = C^T Q_P C`` from ``P(t)`` of eq. (23), ``R = rho
   I``, noise through the mechanical powers, the swing model without the neutral mode, gains blind
@@ -12,7 +12,7 @@ frozen result object recording how it was designed.
   polishing by Newton's method on exact Lyapunov evaluations, the trade-off table and the
   single-link search; full-state and PMU output feedback.
 - ``baselines.oracle``: the static PMU gain minimizing the paper's ``J(K)`` (eq. (10a),
-  :mod:`toolbox.objective`) under a Hurwitz margin, by a prox-linear method with analytic
+  :mod:`toolbox.analysis.objective`) under a Hurwitz margin, by a prox-linear method with analytic
   eigenvalue sensitivities (each step a Clarabel QP).
 """
 

@@ -10,7 +10,7 @@ Kalman gain (``control.lqe(A_s, B_2, P C_s, W, V)``) for process noise ``W = I``
 noise on the mechanical powers) and measurement noise ``V = v I``. ``P = I - N N^T`` removes the
 common-mode direction ``N`` of ``C V_0`` from ``y`` (a uniform speed that no swing state
 explains), so the controller is blind to the neutral mode like every static design. It is an
-:class:`toolbox.dynamic.LtiController` with ``A_c = A_s - B K - L P C_s``, ``B_c = L P``,
+:class:`toolbox.control.dynamic.LtiController` with ``A_c = A_s - B K - L P C_s``, ``B_c = L P``,
 ``C_c = K``, ``D_c = 0``; by the separation principle its closed loop has the eigenvalues of
 ``A_s - B K`` and of ``A_s - L P C_s`` (and the structural zero).
 
@@ -30,7 +30,7 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from baselines.lqr import DesignPlant, resolve_actuated
-from toolbox.dynamic import LtiController
+from toolbox.control.dynamic import LtiController
 
 __all__ = ["LqgDesign", "lqg_design"]
 

@@ -2,9 +2,9 @@
 
 Performance index
 -----------------
-The paper's energy-like index ``P(t)`` (eq. (23), :func:`toolbox.metrics.p_index`) is a quadratic
-form of the PMU measurement ``y = C x``: ``P = y^T Q_P y`` exactly (:func:`p_index_matrix`), so the
-design weights are
+The paper's energy-like index ``P(t)`` (eq. (23), :func:`toolbox.simulation.metrics.p_index`) is a
+quadratic form of the PMU measurement ``y = C x``: ``P = y^T Q_P y`` exactly
+(:func:`p_index_matrix`), so the design weights are
 
 ``Q = C^T Q_P C + eps * sum_{k not measured} e_k e_k^T``,   ``R = rho I`` (actuated inputs),
 
@@ -39,7 +39,7 @@ and the closed-loop spectrum on the full model is exactly the neutral eigenvalue
 spectrum of ``A_s - B_s K M`` (``M = C U`` or ``U``), which is what "Hurwitz" and "max real part"
 refer to everywhere in the baselines (tested against ``eig(A - B K C)`` on the full model). The
 cost is measured on ``Pi x`` (``P`` already ignores the uniform speed, see
-:mod:`toolbox.metrics`).
+:mod:`toolbox.simulation.metrics`).
 
 Centralized LQR
 ---------------
@@ -47,9 +47,9 @@ Centralized LQR
 needs every state, which no PMU gives); its gain on the full state is ``K = K_s T``. A full-state
 design is evaluated analytically (spectrum, H2 cost) and in the time domain by
 :func:`simulate_state_feedback` (``A - B K`` stepped with ``expm``); it is *not PMU-implementable*
-and cannot run in :func:`toolbox.closedloop.evaluate_linear`, which gives a controller ``y`` only.
-PMU output-feedback designs ``u = -K y`` (``K`` of shape ``(p, 19)``) are
-:class:`~toolbox.controllers.StaticGain` controllers usable everywhere.
+and cannot run in :func:`toolbox.simulation.closedloop.evaluate_linear`, which gives a controller
+``y`` only. PMU output-feedback designs ``u = -K y`` (``K`` of shape ``(p, 19)``) are
+:class:`~toolbox.control.controllers.StaticGain` controllers usable everywhere.
 
 References
 ----------
@@ -69,11 +69,11 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import lapack
 
-from toolbox.closedloop import ClosedLoopResult, trajectory_metrics
-from toolbox.controllers import PAPER_ACTUATED, ControllerError, StaticGain
-from toolbox.linearize import LinearModel
-from toolbox.metrics import PIndexWeights, communication_links
-from toolbox.modal import mode_table, state_generators
+from toolbox.analysis.modal import mode_table, state_generators
+from toolbox.control.controllers import PAPER_ACTUATED, ControllerError, StaticGain
+from toolbox.model.linearize import LinearModel
+from toolbox.simulation.closedloop import ClosedLoopResult, trajectory_metrics
+from toolbox.simulation.metrics import PIndexWeights, communication_links
 
 __all__ = [
     "ClosedLoopSpectrum",
@@ -168,7 +168,7 @@ def p_index_matrix(
         ``kappa1..3`` and ``omega_b``.
     reference_index : int, optional
         Position of the machine whose speed the ``kappa2`` term leaves out; default the last one,
-        as :func:`toolbox.metrics.p_index` does.
+        as :func:`toolbox.simulation.metrics.p_index` does.
 
     Returns
     -------
@@ -176,14 +176,14 @@ def p_index_matrix(
 
     Notes
     -----
-    With ``w = omega_b (I - 1 1^T / n) omega`` (speeds from their mean, :mod:`toolbox.metrics`),
-    ``sum_i sum_j (w_i - w_j)^2 = 2 n |w|^2`` and
+    With ``w = omega_b (I - 1 1^T / n) omega`` (speeds from their mean,
+    :mod:`toolbox.simulation.metrics`), ``sum_i sum_j (w_i - w_j)^2 = 2 n |w|^2`` and
     ``Q_P = diag(kappa3 I, omega_b^2 Pc (2 n kappa1 I + kappa2 D) Pc)``, ``Pc = I - 1 1^T / n``,
     ``D = diag(1, ..., 0 (reference), ..., 1)``.
 
     Examples
     --------
-    >>> from toolbox.metrics import p_index
+    >>> from toolbox.simulation.metrics import p_index
     >>> y = np.random.default_rng(0).normal(size=19)
     >>> bool(np.isclose(y @ p_index_matrix(10) @ y, p_index(y, n_mac=10)))
     True
@@ -205,7 +205,7 @@ def p_index_matrix(
 
 @dataclass(frozen=True)
 class DesignPlant:
-    """The swing model of a :class:`~toolbox.linearize.LinearModel` with its design weights.
+    """The swing model of a :class:`~toolbox.model.linearize.LinearModel` with its design weights.
 
     Build with :func:`design_plant`. Shapes: ``n`` states of the model, ``r = n - n0`` swing
     states, ``n0`` neutral eigenvalues.
@@ -292,10 +292,10 @@ def design_plant(lin: LinearModel, *, config: DesignConfig | None = None) -> Des
 
     Examples
     --------
-    >>> from toolbox.case import load_case
-    >>> from toolbox.dynamics import build_model
-    >>> from toolbox.linearize import linearize
-    >>> from toolbox.pss import tuned_pss
+    >>> from toolbox.model.case import load_case
+    >>> from toolbox.model.dynamics import build_model
+    >>> from toolbox.model.linearize import linearize
+    >>> from toolbox.control.pss import tuned_pss
     >>> lin = linearize(build_model(load_case("new-england"), pss=tuned_pss("new-england")),
     ...                 relative_angles=True)
     >>> plant = design_plant(lin)
@@ -528,7 +528,8 @@ class H2Problem:
 
         ``K`` must be blind (:meth:`project`): only then is the swing model's closed loop the
         full model's, less the neutral eigenvalue (a gain that is not, such as a DDPG policy's,
-        is analysed on the full model by :func:`toolbox.closedloop.static_gain_spectrum`).
+        is analysed on the full model by
+        :func:`toolbox.simulation.closedloop.static_gain_spectrum`).
 
         Notes
         -----
@@ -619,7 +620,8 @@ class H2Problem:
         return count
 
     def measured_machines(self, K: ArrayLike, *, tol: float = 0.0) -> int:
-        """Machines whose measurements ``K`` uses (:func:`toolbox.metrics.communication_links`)."""
+        """Machines whose measurements ``K`` uses
+        (:func:`toolbox.simulation.metrics.communication_links`)."""
         return communication_links(self.check_gain(K), self.column_machine, tol=tol)
 
 
@@ -653,10 +655,10 @@ def h2_problem(
 
     Examples
     --------
-    >>> from toolbox.case import load_case
-    >>> from toolbox.dynamics import build_model
-    >>> from toolbox.linearize import linearize
-    >>> from toolbox.pss import tuned_pss
+    >>> from toolbox.model.case import load_case
+    >>> from toolbox.model.dynamics import build_model
+    >>> from toolbox.model.linearize import linearize
+    >>> from toolbox.control.pss import tuned_pss
     >>> lin = linearize(build_model(load_case("new-england"), pss=tuned_pss("new-england")),
     ...                 relative_angles=True)
     >>> problem = h2_problem(design_plant(lin))
@@ -757,7 +759,7 @@ def lqr_design(plant: DesignPlant, *, actuated: tuple[int, ...] | str = "all") -
         The swing model and weights.
     actuated : tuple of int or "all"
         Actuated machines (default every excited machine, the ceiling; the paper's set is
-        :data:`toolbox.controllers.PAPER_ACTUATED`).
+        :data:`toolbox.control.controllers.PAPER_ACTUATED`).
 
     Returns
     -------
@@ -770,10 +772,10 @@ def lqr_design(plant: DesignPlant, *, actuated: tuple[int, ...] | str = "all") -
 
     Examples
     --------
-    >>> from toolbox.case import load_case
-    >>> from toolbox.dynamics import build_model
-    >>> from toolbox.linearize import linearize
-    >>> from toolbox.pss import tuned_pss
+    >>> from toolbox.model.case import load_case
+    >>> from toolbox.model.dynamics import build_model
+    >>> from toolbox.model.linearize import linearize
+    >>> from toolbox.control.pss import tuned_pss
     >>> lin = linearize(build_model(load_case("new-england"), pss=tuned_pss("new-england")),
     ...                 relative_angles=True)
     >>> d = lqr_design(design_plant(lin), actuated=(4, 5, 6, 7))
@@ -825,7 +827,7 @@ def simulate_state_feedback(
     K : array_like, shape (p, n)
         Full-state gain, ``u = -K x`` (e.g. :attr:`LqrDesign.K`).
     x_init : array_like, shape (n,)
-        Initial deviation (e.g. :func:`toolbox.closedloop.ringdown_states`).
+        Initial deviation (e.g. :func:`toolbox.simulation.closedloop.ringdown_states`).
     actuated : tuple of int
         Machines driven by ``u``.
     t_end_s, dt_s : float
@@ -838,18 +840,18 @@ def simulate_state_feedback(
     Returns
     -------
     ClosedLoopResult
-        With the same metrics as :func:`toolbox.closedloop.evaluate_linear`; ``links`` counts the
-        machines whose states ``K`` uses.
+        With the same metrics as :func:`toolbox.simulation.closedloop.evaluate_linear`; ``links``
+        counts the machines whose states ``K`` uses.
 
     Examples
     --------
-    >>> from toolbox.case import load_case
-    >>> from toolbox.dynamics import build_model
-    >>> from toolbox.linearize import linearize
-    >>> from toolbox.pss import tuned_pss
+    >>> from toolbox.model.case import load_case
+    >>> from toolbox.model.dynamics import build_model
+    >>> from toolbox.model.linearize import linearize
+    >>> from toolbox.control.pss import tuned_pss
     >>> lin = linearize(build_model(load_case("new-england"), pss=tuned_pss("new-england")),
     ...                 relative_angles=True)
-    >>> from toolbox.closedloop import ringdown_states
+    >>> from toolbox.simulation.closedloop import ringdown_states
     >>> d = lqr_design(design_plant(lin), actuated=(4, 5, 6, 7))
     >>> run = simulate_state_feedback(lin, d.K, ringdown_states(lin, count=1, seed=0)[0],
     ...                               actuated=(4, 5, 6, 7))
@@ -902,7 +904,7 @@ def simulate_state_feedback(
 
 
 def as_static_gain(problem: H2Problem, K: ArrayLike, *, name: str) -> StaticGain:
-    """A PMU design as the evaluator's :class:`~toolbox.controllers.StaticGain`.
+    """A PMU design as the evaluator's :class:`~toolbox.control.controllers.StaticGain`.
 
     Raises
     ------

@@ -1,8 +1,8 @@
 """The J(K) oracle: the static PMU gain that minimizes the paper's own objective, eq. (10a).
 
-The DDPG agent is rewarded with ``-J(K(t))`` (:mod:`toolbox.objective`, the ``"intended"`` form by
-default). The oracle minimizes the same ``J`` with the model known exactly, over a static PMU
-output feedback ``u = -K y`` of the actuated generators (default 4–7):
+The DDPG agent is rewarded with ``-J(K(t))`` (:mod:`toolbox.analysis.objective`, the ``"intended"``
+form by default). The oracle minimizes the same ``J`` with the model known exactly, over a static
+PMU output feedback ``u = -K y`` of the actuated generators (default 4–7):
 
 ``minimize J(K)  s.t.  Re(lambda) <= -margin for every swing eigenvalue,  |K_ij| <= gain_bound,
 K blind to the neutral mode``
@@ -10,14 +10,14 @@ K blind to the neutral mode``
 (the swing model and the blind gains of :mod:`baselines.lqr`: the neutral eigenvalue stays where it
 is, exactly). It is the best the agent could reach if its reward were exact, and it tells how good
 its trial and error is. ``J`` sums over the open-loop electromechanical modes
-(:func:`toolbox.objective.electromechanical_eigenvalues`), each followed by the minimum-cost
-pairing.
+(:func:`toolbox.analysis.objective.electromechanical_eigenvalues`), each followed by the
+minimum-cost pairing.
 
 Algorithm: the prox-linear method for a convex function of smooth maps, ``J = h(c(K))`` with
 ``c`` the paired eigenvalues and ``h`` the convex outer function (absolute values and squares).
 Each step linearizes the eigenvalues with their analytic sensitivities
 (``d lambda_i / d K_ab = -(psi_i B)_a (C phi_i)_b / (psi_i phi_i)``,
-:func:`toolbox.objective.eigenvalue_sensitivity`), keeps ``h`` exact, and solves
+:func:`toolbox.analysis.objective.eigenvalue_sensitivity`), keeps ``h`` exact, and solves
 
 ``minimize h(c + Dc d) + |d|^2 / (2 t)  s.t.  Re(lambda_j) + D Re(lambda_j) d <= -margin (all j),
 gain bounds, d N = 0``
@@ -45,8 +45,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from baselines.lqr import ClosedLoopSpectrum, H2Problem
-from toolbox.controllers import ControllerError
-from toolbox.objective import (
+from toolbox.analysis.objective import (
     JValue,
     ObjectiveConfig,
     eigenvalue_sensitivity,
@@ -54,6 +53,7 @@ from toolbox.objective import (
     j_gradient,
     j_objective,
 )
+from toolbox.control.controllers import ControllerError
 
 __all__ = ["OracleConfig", "OracleDesign", "oracle_design", "oracle_gradient", "oracle_objective"]
 
@@ -69,7 +69,7 @@ class OracleConfig:
     objective : ObjectiveConfig or None
         ``alpha``, ``beta`` and the form of ``J``; None (default): the intended form with
         balanced weights on the open-loop electromechanical modes
-        (:meth:`toolbox.objective.ObjectiveConfig.balanced`; with ``alpha = beta = 1`` the
+        (:meth:`toolbox.analysis.objective.ObjectiveConfig.balanced`; with ``alpha = beta = 1`` the
         imaginary term dominates ~400 to 1 and the optimum gives the inter-area damping away).
     margin : float
         Hurwitz margin: every swing eigenvalue keeps ``Re <= -margin`` (1/s); the open loop has
@@ -151,8 +151,8 @@ def oracle_gradient(
     -------
     value : JValue
     gradient : ndarray, shape (p, 19)
-        ``dJ/dK`` projected on ``K N = 0`` (:func:`toolbox.objective.j_gradient` on the swing
-        model).
+        ``dJ/dK`` projected on ``K N = 0`` (:func:`toolbox.analysis.objective.j_gradient` on the
+        swing model).
     """
     _pmu_problem(problem)
     k = problem.check_gain(K)
@@ -310,10 +310,10 @@ def oracle_design(
     Examples
     --------
     >>> from baselines.lqr import design_plant, h2_problem
-    >>> from toolbox.case import load_case
-    >>> from toolbox.dynamics import build_model
-    >>> from toolbox.linearize import linearize
-    >>> from toolbox.pss import tuned_pss
+    >>> from toolbox.model.case import load_case
+    >>> from toolbox.model.dynamics import build_model
+    >>> from toolbox.model.linearize import linearize
+    >>> from toolbox.control.pss import tuned_pss
     >>> lin = linearize(build_model(load_case("new-england"), pss=tuned_pss("new-england")),
     ...                 relative_angles=True)
     >>> d = oracle_design(h2_problem(design_plant(lin)))

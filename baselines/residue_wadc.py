@@ -31,9 +31,9 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from baselines.lqr import resolve_actuated
-from toolbox.dynamic import LtiController
-from toolbox.linearize import LinearModel
-from toolbox.modal import mode_table
+from toolbox.analysis.modal import mode_table
+from toolbox.control.dynamic import LtiController
+from toolbox.model.linearize import LinearModel
 
 __all__ = ["ResidueWadc", "residue_wadc"]
 

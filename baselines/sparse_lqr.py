@@ -80,7 +80,7 @@ from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from baselines.lqr import ClosedLoopSpectrum, H2Problem
-from toolbox.controllers import ControllerError
+from toolbox.control.controllers import ControllerError
 
 __all__ = [
     "LinkSearch",
@@ -687,10 +687,10 @@ def structured_h2(
 
     Examples
     --------
-    >>> from toolbox.case import load_case
-    >>> from toolbox.dynamics import build_model
-    >>> from toolbox.linearize import linearize
-    >>> from toolbox.pss import tuned_pss
+    >>> from toolbox.model.case import load_case
+    >>> from toolbox.model.dynamics import build_model
+    >>> from toolbox.model.linearize import linearize
+    >>> from toolbox.control.pss import tuned_pss
     >>> from baselines.lqr import design_plant, h2_problem, lqr_design
     >>> lin = linearize(build_model(load_case("new-england"), pss=tuned_pss("new-england")),
     ...                 relative_angles=True)
@@ -1149,10 +1149,10 @@ def sparse_lqr(
     Examples
     --------
     >>> from baselines.lqr import design_plant, h2_problem
-    >>> from toolbox.case import load_case
-    >>> from toolbox.dynamics import build_model
-    >>> from toolbox.linearize import linearize
-    >>> from toolbox.pss import tuned_pss
+    >>> from toolbox.model.case import load_case
+    >>> from toolbox.model.dynamics import build_model
+    >>> from toolbox.model.linearize import linearize
+    >>> from toolbox.control.pss import tuned_pss
     >>> lin = linearize(build_model(load_case("new-england"), pss=tuned_pss("new-england")),
     ...                 relative_angles=True)
     >>> d = sparse_lqr(h2_problem(design_plant(lin)), 5.0)
@@ -1324,10 +1324,10 @@ def sparse_lqr_path(
 
     Examples
     --------
-    >>> from toolbox.case import load_case
-    >>> from toolbox.dynamics import build_model
-    >>> from toolbox.linearize import linearize
-    >>> from toolbox.pss import tuned_pss
+    >>> from toolbox.model.case import load_case
+    >>> from toolbox.model.dynamics import build_model
+    >>> from toolbox.model.linearize import linearize
+    >>> from toolbox.control.pss import tuned_pss
     >>> from baselines.lqr import design_plant, h2_problem
     >>> lin = linearize(build_model(load_case("new-england"), pss=tuned_pss("new-england")),
     ...                 relative_angles=True)
@@ -1452,10 +1452,10 @@ def single_link_search(
     Examples
     --------
     >>> from baselines.lqr import design_plant, h2_problem
-    >>> from toolbox.case import load_case
-    >>> from toolbox.dynamics import build_model
-    >>> from toolbox.linearize import linearize
-    >>> from toolbox.pss import tuned_pss
+    >>> from toolbox.model.case import load_case
+    >>> from toolbox.model.dynamics import build_model
+    >>> from toolbox.model.linearize import linearize
+    >>> from toolbox.control.pss import tuned_pss
     >>> lin = linearize(build_model(load_case("new-england"), pss=tuned_pss("new-england")),
     ...                 relative_angles=True)
     >>> search = single_link_search(h2_problem(design_plant(lin), actuated=(7,)))

@@ -1,13 +1,13 @@
 """H2 designs on the plant augmented with a WADC channel, with their robustness margins.
 
 :func:`channel_h2_problem` turns the PMU problem of :func:`baselines.lqr.h2_problem` into the
-problem of a static gain ``K`` on the channel's signals (:class:`toolbox.channel.WadcChannel`:
-a measurement selection ``S`` and a washout per channel): the swing model of
-:mod:`baselines.lqr` gets one washout state per channel, so that the gain designed on it is the
-gain of the channel's controller, and the linear and nonlinear plants run the same controller.
-:func:`design_channel_h2` solves it (the centralized optimum, ``sparse_lqr`` at ``gamma = 0``)
-and reports the gain margin and the delay margin of the result on the full model; with
-``min_gain_margin`` it raises the control weight ``rho`` (a robustness weight: smaller, more
+problem of a static gain ``K`` on the channel's signals
+(:class:`toolbox.control.channel.WadcChannel`: a measurement selection ``S`` and a washout per
+channel): the swing model of :mod:`baselines.lqr` gets one washout state per channel, so that the
+gain designed on it is the gain of the channel's controller, and the linear and nonlinear plants run
+the same controller. :func:`design_channel_h2` solves it (the centralized optimum, ``sparse_lqr`` at
+``gamma = 0``) and reports the gain margin and the delay margin of the result on the full model;
+with ``min_gain_margin`` it raises the control weight ``rho`` (a robustness weight: smaller, more
 cautious gains) until the margin holds.
 
 Washout states in swing coordinates. With ``x = U z + V_0 zeta`` (``zeta`` the neutral
@@ -29,10 +29,10 @@ from numpy.typing import NDArray
 
 from baselines.lqr import DesignConfig, H2Problem, design_plant, h2_problem
 from baselines.sparse_lqr import SparseDesign, sparse_lqr
-from toolbox.channel import WadcChannel
-from toolbox.controllers import Controller, StaticGain
-from toolbox.dynamic import GainMargin, gain_margin, lti_delay_margin
-from toolbox.linearize import LinearModel
+from toolbox.control.channel import WadcChannel
+from toolbox.control.controllers import Controller, StaticGain
+from toolbox.control.dynamic import GainMargin, gain_margin, lti_delay_margin
+from toolbox.model.linearize import LinearModel
 
 __all__ = ["ChannelDesign", "channel_h2_problem", "design_channel_h2"]
 
@@ -191,13 +191,13 @@ def delayed_h2_problem(problem: H2Problem, delay_s: float, *, order: int = 4) ->
     """The PMU problem with a Padé model of the delay on every actuated input.
 
     ``x' = A x + B u(t - tau)``, ``u(t - tau) ~ (A_N, B_N, C_N, D_N)`` of
-    :func:`toolbox.delay.pade_delay` per input (for the same delay on every channel of a static
-    gain this is the delay on the measurement): swing state ``[z; p]``, ``z' = A_s z + B (C_q p +
-    D_N u)``, ``p' = A_q p + B_q u``; the gain sees ``y`` only. Designing on it makes the H2 gain
-    aware of the delay; check the result without and with the true delay
-    (:func:`toolbox.dynamic.lti_spectrum`).
+    :func:`toolbox.simulation.delay.pade_delay` per input (for the same delay on every channel of a
+    static gain this is the delay on the measurement): swing state ``[z; p]``, ``z' = A_s z + B (C_q
+    p + D_N u)``, ``p' = A_q p + B_q u``; the gain sees ``y`` only. Designing on it makes the H2
+    gain aware of the delay; check the result without and with the true delay
+    (:func:`toolbox.control.dynamic.lti_spectrum`).
     """
-    from toolbox.delay import pade_delay
+    from toolbox.simulation.delay import pade_delay
 
     if not (np.isfinite(delay_s) and delay_s > 0):
         raise ValueError(f"delay_s: expected a finite value > 0, got {delay_s!r}")

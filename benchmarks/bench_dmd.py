@@ -2,12 +2,13 @@
 
 Usage: ``PYTHONPATH=. python benchmarks/bench_dmd.py [--runs 200] [--rank 6] [--repeats 5]``.
 
-Rows: :func:`toolbox.dmd.estimate_modes` (exact, TLS, FB, Hankel), :func:`toolbox.sysid.era`,
-:func:`toolbox.sysid.optimized_dmd` and :func:`toolbox.sysid.bop_dmd` (10 trials), and the
-recursive sliding-window DMD (:class:`toolbox.streaming_dmd.SlidingDmd`): its per-step update
-(target 0.1 ms) and the update with the eigenvalues of the 20 x 20 operator. Each row is
-timed in ``--repeats`` blocks of ``--runs`` calls: the median of the block medians and the
-minimum over all calls are printed with the ratio median / target (below 1 meets it).
+Rows: :func:`toolbox.analysis.dmd.estimate_modes` (exact, TLS, FB, Hankel),
+:func:`toolbox.analysis.sysid.era`, :func:`toolbox.analysis.sysid.optimized_dmd` and
+:func:`toolbox.analysis.sysid.bop_dmd` (10 trials), and the recursive sliding-window DMD
+(:class:`toolbox.analysis.streaming_dmd.SlidingDmd`): its per-step update (target 0.1 ms) and the
+update with the eigenvalues of the 20 x 20 operator. Each row is timed in ``--repeats`` blocks of
+``--runs`` calls: the median of the block medians and the minimum over all calls are printed with
+the ratio median / target (below 1 meets it).
 
 The window holds 20 channels of three damped oscillatory modes (0.25, 0.8 and 1.6 Hz) sampled
 every 0.02 s, plus white noise of standard deviation 0.01; each variant is timed ``--runs`` times
@@ -25,9 +26,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from toolbox.dmd import Method, estimate_modes
-from toolbox.streaming_dmd import SlidingDmd
-from toolbox.sysid import bop_dmd, era, optimized_dmd
+from toolbox.analysis.dmd import Method, estimate_modes
+from toolbox.analysis.streaming_dmd import SlidingDmd
+from toolbox.analysis.sysid import bop_dmd, era, optimized_dmd
 
 TARGET_MS = 0.5
 RECURSIVE_TARGET_MS = 0.1

@@ -6,7 +6,8 @@ Measures, warm, the median over ``--runs`` repetitions of
    right=True)`` for the 94-state model (PSS on generators 1-9), the load flow solved once
    outside the loop (ANDES's EIG routine also starts from a solved power flow);
 2. ``ours (full)``: the same with ``solve_load_flow`` inside the loop;
-3. ``ours (linearization only)``: :func:`toolbox.linearize.complex_step_jacobians`, to show the
+3. ``ours (linearization only)``: :func:`toolbox.model.linearize.complex_step_jacobians`, to show
+the
    share of the Jacobians in (1);
 4. ``andes (EIG)``, if ANDES is installed: its eigenvalue analysis of ``ieee39_full.xlsx``
    after one power flow and one excluded first EIG call.
@@ -41,10 +42,10 @@ import scipy
 import scipy.linalg
 from _common import time_calls, time_interleaved, write_json  # benchmarks/ on sys.path
 
-from toolbox.case import Case, PssData, load_case
-from toolbox.dynamics import build_model
-from toolbox.linearize import complex_step_jacobians, linearize
-from toolbox.loadflow import LoadFlowResult, solve_load_flow
+from toolbox.model.case import Case, PssData, load_case
+from toolbox.model.dynamics import build_model
+from toolbox.model.linearize import complex_step_jacobians, linearize
+from toolbox.model.loadflow import LoadFlowResult, solve_load_flow
 
 #: Untimed calls before each timed series (caches, lazy imports, BLAS thread start-up).
 WARMUP_CALLS = 3

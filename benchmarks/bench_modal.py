@@ -17,12 +17,12 @@ from collections.abc import Callable
 
 import numpy as np
 
-from toolbox.case import load_case
-from toolbox.dmd import estimate_modes
-from toolbox.dynamics import build_model
-from toolbox.linearize import linearize
-from toolbox.modal import modal_decomposition, mode_table
-from toolbox.pss import tuned_pss
+from toolbox.analysis.dmd import estimate_modes
+from toolbox.analysis.modal import modal_decomposition, mode_table
+from toolbox.control.pss import tuned_pss
+from toolbox.model.case import load_case
+from toolbox.model.dynamics import build_model
+from toolbox.model.linearize import linearize
 
 
 def _time(fn: Callable[[], object], runs: int) -> tuple[float, float]:

@@ -2,7 +2,8 @@
 
 Measures, warm, the median wall time over ``--runs`` calls (after one excluded call) of
 
-1. ``ours rk4``: :func:`toolbox.nonlinear.simulate_nonlinear` on ``paper-fault`` (three-phase
+1. ``ours rk4``: :func:`toolbox.simulation.nonlinear.simulate_nonlinear` on ``paper-fault``
+(three-phase
    fault at bus 3 on line 3-4, 0.1 / 0.2 / 0.5 s, 10 s) with the tuned PSS table
    (``tuned_pss("new-england")``, 94 states), RK4 at 5 ms, numba kernel;
 2. ``ours pst``: the same with PST's predictor-corrector at 10 ms;
@@ -42,11 +43,11 @@ from typing import Any
 import numpy as np
 from _common import time_calls, write_json  # benchmarks/ is on sys.path when run
 
-from toolbox.case import load_case
-from toolbox.dynamics import PowerSystemModel, build_model
-from toolbox.nonlinear import DivergenceLimits, NonlinearTrajectory, simulate_nonlinear
-from toolbox.pss import tuned_pss
-from toolbox.scenario import load_scenario
+from toolbox.control.pss import tuned_pss
+from toolbox.model.case import load_case
+from toolbox.model.dynamics import PowerSystemModel, build_model
+from toolbox.simulation.nonlinear import DivergenceLimits, NonlinearTrajectory, simulate_nonlinear
+from toolbox.simulation.scenario import load_scenario
 
 #: Fewest timed runs accepted.
 MIN_RUNS = 5

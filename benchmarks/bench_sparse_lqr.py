@@ -34,10 +34,10 @@ import pandas as pd
 from baselines.lqr import design_plant, h2_problem, lqr_design
 from baselines.oracle import oracle_design
 from baselines.sparse_lqr import SparsePath, single_link_search, sparse_lqr_path
-from toolbox.case import load_case
-from toolbox.dynamics import build_model
-from toolbox.linearize import linearize
-from toolbox.pss import tuned_pss
+from toolbox.control.pss import tuned_pss
+from toolbox.model.case import load_case
+from toolbox.model.dynamics import build_model
+from toolbox.model.linearize import linearize
 
 #: Target of a 12-gamma path (s), PMU and full state alike.
 TARGET_S = 60.0

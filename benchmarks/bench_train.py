@@ -139,8 +139,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=3, help="rounds of 25 episodes (ours)")
     parser.add_argument("--sb3-steps", type=int, default=2000, help="timed SB3 steps")
-    parser.add_argument("--scheduler-rounds", type=int, default=8,
-                        help="rounds of the scheduler preset to time (0: skip)")
+    parser.add_argument(
+        "--scheduler-rounds",
+        type=int,
+        default=8,
+        help="rounds of the scheduler preset to time (0: skip)",
+    )
     parser.add_argument("--json", default=None, help="write the numbers here")
     args = parser.parse_args()
     torch.set_num_threads(1)

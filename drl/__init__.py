@@ -9,7 +9,7 @@
   initial states.
 - :mod:`drl.ddpg`: actor, critic, target networks, soft update, the losses.
 - :mod:`drl.train`: ``TrainConfig``, its presets, the training loop, checkpoints, resume.
-- :mod:`drl.policy`: a trained actor as a :class:`toolbox.controllers.PolicyGain`.
+- :mod:`drl.policy`: a trained actor as a :class:`toolbox.control.controllers.PolicyGain`.
 """
 
 import gymnasium

@@ -1,9 +1,9 @@
 """The paper's MDP (§II-B, §III-B) as a gymnasium environment, ``iao/NewEngland-v0``.
 
 One episode is a 10 s ringdown of the linear New England model with the tuned local PSS inside
-(eq. (3), stepped exactly by :class:`toolbox.linear.LinearPlant`), controlled every 0.02 s by a
-wide-area gain ``K(t)`` on the generators' exciter references, ``u_wac = -K(t) y(t)`` (eq. (7)
-with the PMU measurement ``y`` for the state).
+(eq. (3), stepped exactly by :class:`toolbox.simulation.linear.LinearPlant`), controlled every 0.02
+s by a wide-area gain ``K(t)`` on the generators' exciter references, ``u_wac = -K(t) y(t)`` (eq.
+(7) with the PMU measurement ``y`` for the state).
 
 State and observation
     ``y`` (19 entries): rotor angles of generators 1–9 relative to generator 10 (rad) and the
@@ -12,9 +12,9 @@ State and observation
     (1e-3 pu), so that an inter-area swing of the ringdown test is of order 1. The mean speed
     is removed because the model has no governors and ``D = 0``: a uniform speed change is a
     neutral mode (eigenvalue 0) that the noise drives as a random walk; it is no oscillation
-    (:mod:`toolbox.metrics` removes it from ``P(t)`` for the same reason). A gain that fed it
-    back would move that zero eigenvalue off the axis, to the right half for half of all gains,
-    and every such ``K`` would count as destabilizing.
+    (:mod:`toolbox.simulation.metrics` removes it from ``P(t)`` for the same reason). A gain that
+    fed it back would move that zero eigenvalue off the axis, to the right half for half of all
+    gains, and every such ``K`` would count as destabilizing.
 
 Action and gain
     ``a`` in ``[-1, 1]^(p * 19)`` (the actor's tanh, eq. (14)), ``p`` = number of actuated
@@ -29,7 +29,7 @@ Action and gain
 
 Reward
     ``r_t = -J(K(t)) / J_0`` (§II-B), ``J`` of eq. (10a) in the ``"intended"`` form
-    (:mod:`toolbox.objective`), ``J_0`` the ``J`` of the open loop (``K = 0``) with exact
+    (:mod:`toolbox.analysis.objective`), ``J_0`` the ``J`` of the open loop (``K = 0``) with exact
     eigenvalues, so that PSS-only control earns ``-1`` per step (``normalize_j=False`` gives
     ``-J`` in 1/s^2). The sum runs over the open-loop inter-area mode (``modes="interarea"``,
     default: the mode the controller exists for, and the one DMD of a ringdown sees reliably)
@@ -37,9 +37,9 @@ Reward
     closed-loop eigenvalue nearest to it (minimum-cost assignment).
     ``reward="p_index"`` (an addition of this project, not the paper's) rewards the
     time-domain performance instead: ``r_t = -P(t_{k+1}) / p_scale``, ``P`` of eq. (23) on the
-    next measurement (:func:`toolbox.metrics.p_index`), so that the return is the cumulative
-    ``P`` the evaluator reports, up to the scale. The paper's ``-J(K(t))`` depends on the gain
-    only, not on the state (with exact eigenvalues its best policy is one constant gain, the
+    next measurement (:func:`toolbox.simulation.metrics.p_index`), so that the return is the
+    cumulative ``P`` the evaluator reports, up to the scale. The paper's ``-J(K(t))`` depends on the
+    gain only, not on the state (with exact eigenvalues its best policy is one constant gain, the
     oracle of :mod:`baselines.oracle`), and that oracle's gain raises the cumulative ``P``
     above PSS only; ``"p_index"`` asks the agent for what the evaluation measures.
     When the closed loop is unstable the reward is ``-unstable_penalty`` (``-300``, §III-B) and
@@ -68,9 +68,9 @@ Closed-loop eigenvalues (``eigen_source``)
     at 0 to rounding).
 
 Initial states and noise
-    ``reset(seed=s)`` starts from ``toolbox.closedloop.ringdown_states(lin, count=1, seed=s)``
-    (inter-area eigenvector, random amplitude and phase) and draws the mechanical-power noise
-    ``eta`` (``sigma = 0.01``, held over each interval, ``B_2`` of eq. (3)) from
+    ``reset(seed=s)`` starts from ``toolbox.simulation.closedloop.ringdown_states(lin, count=1,
+    seed=s)`` (inter-area eigenvector, random amplitude and phase) and draws the mechanical-power
+    noise ``eta`` (``sigma = 0.01``, held over each interval, ``B_2`` of eq. (3)) from
     ``numpy.random.default_rng([s, 1])``; ``reset()`` without a seed draws ``s`` from the
     environment's generator. :class:`drl.vec_env.NewEnglandVecEnv` steps many such episodes
     at once through the same :func:`advance`.
@@ -95,18 +95,18 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from drl.reward import dmd_eigenvalues, j_value
-from toolbox.case import load_case
-from toolbox.channel import WadcChannel, load_channel
-from toolbox.closedloop import ringdown_states
-from toolbox.controllers import PAPER_ACTUATED, ControllerError, load_static_gain
-from toolbox.dynamics import build_model
-from toolbox.linear import ANGLE_LIMIT_RAD, LinearPlant
-from toolbox.linearize import LinearModel, linearize
-from toolbox.metrics import p_index
-from toolbox.modal import mode_table
-from toolbox.objective import JForm, electromechanical_eigenvalues
-from toolbox.operating_point import OperatingPointError, derive_case, parse_point
-from toolbox.pss import tuned_pss
+from toolbox.analysis.modal import mode_table
+from toolbox.analysis.objective import JForm, electromechanical_eigenvalues
+from toolbox.control.channel import WadcChannel, load_channel
+from toolbox.control.controllers import PAPER_ACTUATED, ControllerError, load_static_gain
+from toolbox.control.pss import tuned_pss
+from toolbox.model.case import load_case
+from toolbox.model.dynamics import build_model
+from toolbox.model.linearize import LinearModel, linearize
+from toolbox.model.operating_point import OperatingPointError, derive_case, parse_point
+from toolbox.simulation.closedloop import ringdown_states
+from toolbox.simulation.linear import ANGLE_LIMIT_RAD, LinearPlant
+from toolbox.simulation.metrics import p_index
 
 __all__ = [
     "DEFAULT_BASE_GAIN",
@@ -203,7 +203,7 @@ class EnvConfig:
     modes : {"interarea", "electromechanical"}
         Open-loop eigenvalues the sum of ``J`` runs over.
     j_form : {"intended", "as_printed"}
-        Form of ``J`` (:mod:`toolbox.objective`).
+        Form of ``J`` (:mod:`toolbox.analysis.objective`).
     alpha, beta : float
         Weights of ``J`` (real-part and imaginary-part terms).
     normalize_j : bool
@@ -298,7 +298,7 @@ class EnvConfig:
         channel's own limit; with both, the smaller one holds.
     points : tuple of str
         Operating points of a training family (labels of
-        :func:`toolbox.operating_point.parse_point`: ``"nominal"``, ``"out16-21"``,
+        :func:`toolbox.model.operating_point.parse_point`: ``"nominal"``, ``"out16-21"``,
         ``"load0p9"``, ``"load0p9+out16-21"``): each episode runs on the linear model of one of
         them, drawn from its episode seed (:meth:`EnvSystem.episode_point`), from a ringdown
         state of that model; the models are built once per process (about 1.3 s each) and
@@ -706,11 +706,11 @@ class LoopMatrices:
     """The loop the gain closes, continuous (for spectra) and on the control interval.
 
     The state is the plant's ``x``, followed, on a WADC channel, by the channel's washout
-    states ``w`` (:meth:`toolbox.channel.WadcChannel.augment`): the gain multiplies ``z =
+    states ``w`` (:meth:`toolbox.control.channel.WadcChannel.augment`): the gain multiplies ``z =
     c_gain [x; w]`` (``y`` itself without a channel) and ``u = -K z``, clipped to
     ``+-u_max_pu`` where the channel has a limit. On the control interval the washout is the
     zero-order-hold discretization driven by the sampled ``y``, exactly as the deployed
-    controller (:class:`toolbox.dynamic.LtiController`) runs it.
+    controller (:class:`toolbox.control.dynamic.LtiController`) runs it.
 
     Attributes
     ----------

@@ -3,9 +3,9 @@
 The paper trains on the linear model and then applies the agent to the nonlinear one
 (§IV-D, "transfer"). :func:`finetune` goes one step further (issue 11 §4): it continues the
 DDPG training of a stage-1 run (:func:`drl.train.train`, the linear environment) on the
-nonlinear New England plant (:func:`toolbox.closedloop.evaluate_nonlinear`), one episode per
-fault of the training half of a fault family (:mod:`toolbox.fault_family`), so that the agent
-learns what the linear model cannot teach it: the swing after a three-phase fault, the
+nonlinear New England plant (:func:`toolbox.simulation.closedloop.evaluate_nonlinear`), one episode
+per fault of the training half of a fault family (:mod:`toolbox.simulation.fault_family`), so that
+the agent learns what the linear model cannot teach it: the swing after a three-phase fault, the
 post-fault network (the line out) and the limit of the wide-area signal.
 
 Episode
@@ -19,7 +19,7 @@ Episode
 
 Reward
     ``-sum P(t) / p_scale`` over the decision's intervals, ``P`` of eq. (23) about the
-    post-fault equilibrium (as the evaluator measures it, :class:`toolbox.closedloop.
+    post-fault equilibrium (as the evaluator measures it, :class:`toolbox.simulation.closedloop.
     EvaluationConfig` ``reference="post-fault"``), minus the shield's correction cost; an
     episode that loses synchronism ends there with ``-lost_step_cost`` for every interval it
     would still have had, discounted (:func:`drl.env.unstable_penalty`), so that losing a fault
@@ -60,15 +60,15 @@ from drl.env import ActionMap, EnvConfig, build_system, shield_action, unstable_
 from drl.replay import PrioritizedReplay
 from drl.train import CHECKPOINT_NAME, CONFIG_NAME, TrainConfig, load_checkpoint
 from toolbox.atomic import atomic_path, atomic_write_text
-from toolbox.case import load_case
-from toolbox.channel import load_channel
-from toolbox.closedloop import EvaluationConfig, evaluate_nonlinear
-from toolbox.controllers import ControlAction
-from toolbox.dynamics import PowerSystemModel, build_model
-from toolbox.equilibrium import EquilibriumError
-from toolbox.fault_family import FaultFamilyConfig, fault_family
-from toolbox.pss import tuned_pss
-from toolbox.scenario import Scenario
+from toolbox.control.channel import load_channel
+from toolbox.control.controllers import ControlAction
+from toolbox.control.pss import tuned_pss
+from toolbox.model.case import load_case
+from toolbox.model.dynamics import PowerSystemModel, build_model
+from toolbox.model.equilibrium import EquilibriumError
+from toolbox.simulation.closedloop import EvaluationConfig, evaluate_nonlinear
+from toolbox.simulation.fault_family import FaultFamilyConfig, fault_family
+from toolbox.simulation.scenario import Scenario
 
 __all__ = [
     "FINETUNE_NAME",
@@ -240,7 +240,7 @@ def split_faults(
 
     Examples
     --------
-    >>> from toolbox.scenario import Scenario
+    >>> from toolbox.simulation.scenario import Scenario
     >>> s = tuple(Scenario(f"f{i}", (), 1.0) for i in range(5))
     >>> [[x.name for x in part] for part in split_faults(s, 2)]
     [['f0', 'f2', 'f4'], ['f1', 'f3']]

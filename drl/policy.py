@@ -1,13 +1,14 @@
 """Deployment: a trained actor as a controller of the one evaluator.
 
 :func:`load_policy` reads a checkpoint of :func:`drl.train.train` (a run folder or the file) and
-returns a :class:`toolbox.controllers.PolicyGain` whose gain is ``K(t) = k_max A_k(t) S^-1 P``
-with ``A_k(t) = mu(obs(t))`` and ``obs(t) = S^-1 P y(t)`` — the observation scaling and the
+returns a :class:`toolbox.control.controllers.PolicyGain` whose gain is ``K(t) = k_max A_k(t) S^-1
+P`` with ``A_k(t) = mu(obs(t))`` and ``obs(t) = S^-1 P y(t)`` — the observation scaling and the
 action-to-gain map of the training environment (:class:`drl.env.GainScaling`), so that
 ``u_wac = -K(t) y(t)`` is the signal the agent applied during training. It runs unchanged in
-:func:`toolbox.closedloop.evaluate_linear` and :func:`toolbox.closedloop.evaluate_nonlinear`,
-alone or inside :class:`toolbox.controllers.SwitchingControl` (the paper's SCS, eq. (22)).
-The learned actor ``mu`` is used, without exploration noise.
+:func:`toolbox.simulation.closedloop.evaluate_linear` and
+:func:`toolbox.simulation.closedloop.evaluate_nonlinear`, alone or inside
+:class:`toolbox.control.controllers.SwitchingControl` (the paper's SCS, eq. (22)). The learned actor
+``mu`` is used, without exploration noise.
 """
 
 from __future__ import annotations
@@ -25,8 +26,8 @@ from numpy.typing import ArrayLike, NDArray
 from drl.ddpg import Actor
 from drl.env import ActionMap, EnvConfig, build_system, shield_action
 from drl.train import TrainConfig, load_checkpoint
-from toolbox.channel import WadcChannel
-from toolbox.controllers import (
+from toolbox.control.channel import WadcChannel
+from toolbox.control.controllers import (
     ControlAction,
     Controller,
     ControllerError,
@@ -34,7 +35,7 @@ from toolbox.controllers import (
     PolicyGain,
     StaticGain,
 )
-from toolbox.dynamic import LtiController
+from toolbox.control.dynamic import LtiController
 
 __all__ = [
     "SHIPPED_AGENT",
@@ -119,7 +120,7 @@ class HeldPolicyGain:
 
     A controller with a state (the gain held and the instants since it was chosen): the
     simulators call :meth:`reset` before each run (the protocol of
-    :class:`toolbox.dynamic.DynamicController`).
+    :class:`toolbox.control.dynamic.DynamicController`).
 
     Attributes
     ----------
@@ -175,7 +176,7 @@ class ScheduledChannel:
 
     The channel's input filter (selection and washout, :meth:`WadcChannel.input_filter`) runs
     with its own state, discretized by zero-order hold on the control interval as
-    :class:`toolbox.dynamic.LtiController` runs it; the policy decides from the PMU vector
+    :class:`toolbox.control.dynamic.LtiController` runs it; the policy decides from the PMU vector
     ``y`` (the training observation), the gain multiplies ``z``, and the output is limited to
     the channel's ``u_max_pu``. The simulators call :meth:`reset` before each run.
 
@@ -260,7 +261,7 @@ def load_policy(path: str | os.PathLike[str], *, name: str = "DDPG") -> Controll
         A :class:`PolicyGain` (``actuated`` from the run's environment config; its ``policy``
         is an :class:`ActorGain`); decisions held over several intervals give a
         :class:`HeldPolicyGain`, a base gain on a WADC channel a :class:`ScheduledChannel`;
-        inside an :class:`~toolbox.controllers.OutputLimit` when the environment limited the
+        inside an :class:`~toolbox.control.controllers.OutputLimit` when the environment limited the
         signal (``EnvConfig.u_max_pu``).
 
     Raises

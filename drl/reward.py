@@ -1,15 +1,15 @@
 """The reward's ingredients: the objective ``J`` of eq. (10a) and closed-loop eigenvalue estimates.
 
-``J`` itself lives in :mod:`toolbox.objective` (its two forms, the pairing of closed-loop to
-open-loop eigenvalues); :func:`j_value` is the thin adapter the environments call, so that there
+``J`` itself lives in :mod:`toolbox.analysis.objective` (its two forms, the pairing of closed-loop
+to open-loop eigenvalues); :func:`j_value` is the thin adapter the environments call, so that there
 is one implementation of ``J`` in the project.
 
 The black-box reward of the paper (§III-B) needs the closed-loop eigenvalues from measured data
 only. :func:`dmd_eigenvalues` is exact DMD (eqs. (18)–(21), Tu et al. 2014) truncated to a fixed
 rank, batched over a stack of windows so that the training environments estimate every
 environment's spectrum in a few array calls. It computes the same poles as
-:func:`toolbox.dmd.estimate_modes` with ``method="exact"`` and the same ``rank`` (the tests check
-this to 1e-9), through the Gram matrices of the snapshots instead of an SVD:
+:func:`toolbox.analysis.dmd.estimate_modes` with ``method="exact"`` and the same ``rank`` (the tests
+check this to 1e-9), through the Gram matrices of the snapshots instead of an SVD:
 
 ``X X^T = U S^2 U^T`` gives the POD basis ``U_r`` and ``S_r`` of eq. (19), and
 ``F = U_r^T Y' V_r S_r^-1 = U_r^T (Y' X^T) U_r S_r^-2`` is the reduced operator of eq. (20),
@@ -29,7 +29,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from toolbox.objective import JForm, ObjectiveConfig, j_objective
+from toolbox.analysis.objective import JForm, ObjectiveConfig, j_objective
 
 __all__ = ["RANK_TOL", "dmd_eigenvalues", "j_value"]
 
@@ -65,7 +65,7 @@ def j_value(
         closed-loop ones with ``Im >= 0``.
     form : {"intended", "as_printed"}
         ``"intended"``: ``alpha sum |Re^2 - Re_hat^2| + beta sum Im^2``; ``"as_printed"``: the
-        signed difference of eq. (10a). See :mod:`toolbox.objective`.
+        signed difference of eq. (10a). See :mod:`toolbox.analysis.objective`.
     alpha, beta : float
         Weights of the real-part and imaginary-part terms (``>= 0``).
 
@@ -76,8 +76,8 @@ def j_value(
 
     Notes
     -----
-    Delegates to :func:`toolbox.objective.j_objective`, which pairs each open-loop eigenvalue
-    with a distinct closed-loop one at minimum total distance.
+    Delegates to :func:`toolbox.analysis.objective.j_objective`, which pairs each open-loop
+    eigenvalue with a distinct closed-loop one at minimum total distance.
 
     Examples
     --------
@@ -122,7 +122,7 @@ def dmd_eigenvalues(windows: ArrayLike, dt_s: float, *, rank: int) -> ComplexArr
     ``X X^T`` for its ``rank`` largest eigenvalues ``s_i^2`` are the POD basis ``U_r`` of
     eq. (19), and ``F = U_r^T Y' X^T U_r diag(s^-2)`` equals the reduced operator of eq. (20);
     its eigenvalues ``mu`` (eq. (21a)) are the discrete poles. Same poles as
-    ``toolbox.dmd.estimate_modes(Y, dt_s, method="exact", rank=rank)``; the order within a
+    ``toolbox.analysis.dmd.estimate_modes(Y, dt_s, method="exact", rank=rank)``; the order within a
     window is unspecified.
 
     Examples

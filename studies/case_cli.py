@@ -2,8 +2,8 @@
 
 ``iao case derive --from new-england --load-scale S --outage A-B [--outage C-D ...]
 [--load-buses 3,4,7] --out DIR`` derives the operating point
-(:func:`toolbox.operating_point.derive_case`), checks that its load flow converges, and writes a
-case folder (:func:`toolbox.case.write_case`) that every command takes as ``--case DIR``.
+(:func:`toolbox.model.operating_point.derive_case`), checks that its load flow converges, and writes
+a case folder (:func:`toolbox.model.case.write_case`) that every command takes as ``--case DIR``.
 
 The folder also holds the parent's tuned PSS table (``pss_tuned.csv``, what ``--pss tuned``
 reads): the PSS are local controllers tuned once on the nominal case and stay in the field when
@@ -21,7 +21,8 @@ from pathlib import Path
 from typing import Any
 
 from toolbox.atomic import atomic_write_text
-from toolbox.case import (
+from toolbox.control.pss import TUNED_PSS_FILE
+from toolbox.model.case import (
     available_cases,
     case_folder,
     load_case,
@@ -29,8 +30,7 @@ from toolbox.case import (
     write_case,
     write_pss_table,
 )
-from toolbox.operating_point import OperatingPoint, format_line, solve_operating_point
-from toolbox.pss import TUNED_PSS_FILE
+from toolbox.model.operating_point import OperatingPoint, format_line, solve_operating_point
 
 __all__ = ["POINT_FILE", "add_derive_parser"]
 

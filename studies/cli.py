@@ -22,7 +22,19 @@ from baselines.oracle import oracle_design
 from baselines.sparse_lqr import SparseConfig, SparseDesign, sparse_lqr, sparse_lqr_path
 from baselines.wadc_design import design_channel_h2
 from studies.common import StudyError
-from toolbox.case import (
+from toolbox.analysis.modal import mode_table
+from toolbox.analysis.participation import select_generators
+from toolbox.control.channel import MEASUREMENTS, WadcChannel, load_wadc_controller
+from toolbox.control.controllers import (
+    Controller,
+    ControllerError,
+    StaticGain,
+    SwitchingControl,
+    save_static_gain,
+)
+from toolbox.control.dynamic import gain_margin, lti_delay_margin
+from toolbox.control.pss import PssTuningConfig, tune_pss, tuned_pss
+from toolbox.model.case import (
     Case,
     CaseDataError,
     PssData,
@@ -31,8 +43,10 @@ from toolbox.case import (
     load_pss_table,
     write_pss_table,
 )
-from toolbox.channel import MEASUREMENTS, WadcChannel, load_wadc_controller
-from toolbox.closedloop import (
+from toolbox.model.dynamics import ModelError, PowerSystemModel, build_model
+from toolbox.model.linearize import LinearModel, linearize
+from toolbox.model.loadflow import LoadFlowError, solve_load_flow
+from toolbox.simulation.closedloop import (
     ClosedLoopResult,
     EvaluationConfig,
     evaluate_linear,
@@ -40,24 +54,10 @@ from toolbox.closedloop import (
     full_state,
     ringdown_states,
 )
-from toolbox.controllers import (
-    Controller,
-    ControllerError,
-    StaticGain,
-    SwitchingControl,
-    save_static_gain,
-)
-from toolbox.dynamic import gain_margin, lti_delay_margin
-from toolbox.dynamics import ModelError, PowerSystemModel, build_model
-from toolbox.linear import MechanicalNoise
-from toolbox.linearize import LinearModel, linearize
-from toolbox.loadflow import LoadFlowError, solve_load_flow
-from toolbox.metrics import ClosedLoopMetrics
-from toolbox.modal import mode_table
-from toolbox.nonlinear import SimulationError
-from toolbox.participation import select_generators
-from toolbox.pss import PssTuningConfig, tune_pss, tuned_pss
-from toolbox.scenario import Scenario, load_scenario
+from toolbox.simulation.linear import MechanicalNoise
+from toolbox.simulation.metrics import ClosedLoopMetrics
+from toolbox.simulation.nonlinear import SimulationError
+from toolbox.simulation.scenario import Scenario, load_scenario
 
 __all__ = ["main"]
 
@@ -274,9 +274,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _evaluate_ringdowns(
-    args: argparse.Namespace, model: PowerSystemModel, lin: LinearModel
-) -> int:
+def _evaluate_ringdowns(args: argparse.Namespace, model: PowerSystemModel, lin: LinearModel) -> int:
     """``--ringdowns N``: every controller from the same ``N`` ringdown states (seeded by
     ``--ic-seed``), in this process; the mean and standard deviation of every metric."""
     if args.ringdowns < 1:

@@ -6,34 +6,35 @@ and ``P(t)``, eq. (23); the nonlinear fault); this study puts the whole controll
 sparse H2, the ``J(K)`` oracle, DDPG and DDPG + SCS) side by side on the same plant.
 
 (a) Eigenvalues (eqs. (8)–(9)). The electromechanical modes of the PSS-only plant
-(:func:`toolbox.objective.electromechanical_eigenvalues`: the inter-area and local modes of
-:func:`toolbox.modal.mode_table`) are the rows. Each closed loop is paired to them by the
+(:func:`toolbox.analysis.objective.electromechanical_eigenvalues`: the inter-area and local modes of
+:func:`toolbox.analysis.modal.mode_table`) are the rows. Each closed loop is paired to them by the
 minimum-total-distance assignment of the objective ``J(K)`` (eq. (10a),
-:func:`toolbox.objective.j_objective`, balanced weights as the oracle's), so that a row follows
-one mode from controller to controller:
+:func:`toolbox.analysis.objective.j_objective`, balanced weights as the oracle's), so that a row
+follows one mode from controller to controller:
 
 - PSS only: the open-loop ``A``;
 - LQR (full state): ``A - B K`` on the swing model (:meth:`baselines.lqr.H2Problem.spectrum`;
   the neutral eigenvalue, which the blind gain leaves where it is, is not part of it);
 - static PMU gains (H2, sparse H2, oracle): ``A - B K C``
-  (:func:`toolbox.closedloop.static_gain_spectrum`);
+  (:func:`toolbox.simulation.closedloop.static_gain_spectrum`);
 - DDPG and DDPG + SCS: the gain ``K(t)`` the controller returned at ``freeze_times_s`` of the
   first ringdown (re-evaluated on the recorded ``y``; for the SCS, ``0`` where the channel is
   off), frozen and analysed as a static gain. A frozen gain is only a snapshot of a
   time-varying law, so the agents' inter-area damping is also measured in the time domain:
-  the inter-area angle (:func:`toolbox.metrics.interarea_angle`) of every ringdown is fitted by
-  Hankel DMD (:func:`toolbox.dmd.estimate_modes`, ``method="hankel"``, ``dmd_rank`` poles,
-  ``dmd_delays`` delay blocks, every ``dmd_step``-th sample) and the pole nearest the open-loop
-  inter-area eigenvalue is taken; the median over the ringdowns is reported, for every
-  controller alike (for the fixed gains it checks the estimator against the exact spectrum).
+  the inter-area angle (:func:`toolbox.simulation.metrics.interarea_angle`) of every ringdown is
+  fitted by Hankel DMD (:func:`toolbox.analysis.dmd.estimate_modes`, ``method="hankel"``,
+  ``dmd_rank`` poles, ``dmd_delays`` delay blocks, every ``dmd_step``-th sample) and the pole
+  nearest the open-loop inter-area eigenvalue is taken; the median over the ringdowns is reported,
+  for every controller alike (for the fixed gains it checks the estimator against the exact
+  spectrum).
 
-(b) Metrics (:class:`toolbox.metrics.ClosedLoopMetrics`): ``P_bar`` (cumulative ``P``, mean
-over ``n_ringdowns`` ringdowns, :func:`toolbox.closedloop.ringdown_states`), peak speed
-deviation, 2 % settling time of the inter-area angle, control effort, wide-area on-fraction and
-links, on the linear plant (:func:`toolbox.closedloop.evaluate_linear`; the full-state LQR by
-:func:`baselines.lqr.simulate_state_feedback`) and on the nonlinear plant through the paper's
-fault (``paper-fault``, :func:`toolbox.closedloop.evaluate_nonlinear`; the LQR is not
-applicable there, it needs the full state). One task per controller and plant, through
+(b) Metrics (:class:`toolbox.simulation.metrics.ClosedLoopMetrics`): ``P_bar`` (cumulative ``P``,
+mean over ``n_ringdowns`` ringdowns, :func:`toolbox.simulation.closedloop.ringdown_states`), peak
+speed deviation, 2 % settling time of the inter-area angle, control effort, wide-area on-fraction
+and links, on the linear plant (:func:`toolbox.simulation.closedloop.evaluate_linear`; the
+full-state LQR by :func:`baselines.lqr.simulate_state_feedback`) and on the nonlinear plant through
+the paper's fault (``paper-fault``, :func:`toolbox.simulation.closedloop.evaluate_nonlinear`; the
+LQR is not applicable there, it needs the full state). One task per controller and plant, through
 :func:`studies.common.parallel_map`.
 
 (c) Figures: the inter-area damping ratio of every controller (bars), and the
@@ -68,7 +69,13 @@ from studies.common import (
 )
 from studies.figures import save_figure
 from studies.suite import SuiteEntry, controller_suite, plant
-from toolbox.closedloop import (
+from toolbox.analysis.dmd import estimate_modes, pair_eigenvalues
+from toolbox.analysis.modal import damping_ratio, mode_table
+from toolbox.analysis.objective import ObjectiveConfig, electromechanical_eigenvalues, j_objective
+from toolbox.control.controllers import StaticGain
+from toolbox.control.dynamic import lti_spectrum
+from toolbox.model.linearize import LinearModel
+from toolbox.simulation.closedloop import (
     ClosedLoopResult,
     EvaluationConfig,
     evaluate_linear,
@@ -76,15 +83,9 @@ from toolbox.closedloop import (
     ringdown_states,
     static_gain_spectrum,
 )
-from toolbox.controllers import StaticGain
-from toolbox.dmd import estimate_modes, pair_eigenvalues
-from toolbox.dynamic import lti_spectrum
-from toolbox.linear import LinearPlant
-from toolbox.linearize import LinearModel
-from toolbox.metrics import ClosedLoopMetrics, interarea_angle
-from toolbox.modal import damping_ratio, mode_table
-from toolbox.objective import ObjectiveConfig, electromechanical_eigenvalues, j_objective
-from toolbox.scenario import load_scenario
+from toolbox.simulation.linear import LinearPlant
+from toolbox.simulation.metrics import ClosedLoopMetrics, interarea_angle
+from toolbox.simulation.scenario import load_scenario
 
 __all__ = ["NAME", "TITLE", "ComparisonConfig", "run"]
 
@@ -115,7 +116,7 @@ class ComparisonConfig:
     ----------
     n_ringdowns : int
         Initial states of the linear test (the paper's 20), drawn by
-        :func:`toolbox.closedloop.ringdown_states` with the context's seed.
+        :func:`toolbox.simulation.closedloop.ringdown_states` with the context's seed.
     t_end_s : float
         Duration of every run, linear and nonlinear (s).
     dt_s : float
@@ -124,7 +125,7 @@ class ComparisonConfig:
         Instants of the first ringdown at which the agents' gain ``K(t)`` is frozen for a
         static spectrum (s, within ``[0, t_end_s]``).
     scenario : str
-        Nonlinear scenario (:func:`toolbox.scenario.load_scenario`); the paper's fault.
+        Nonlinear scenario (:func:`toolbox.simulation.scenario.load_scenario`); the paper's fault.
     dmd_rank : int
         Poles of the Hankel DMD fit of the inter-area angle (even, ``>= 2``); fewer where the
         record has a lower numerical rank (PSS only: exactly the inter-area pair).
@@ -338,7 +339,7 @@ class _Spectrum:
 
 def _modes(lin: LinearModel) -> tuple[ComplexArray, list[str], list[str], int]:
     """The open-loop electromechanical eigenvalues, their labels and kinds, and the row of the
-    inter-area mode (:meth:`toolbox.modal.ModeTable.interarea`)."""
+    inter-area mode (:meth:`toolbox.analysis.modal.ModeTable.interarea`)."""
     table = mode_table(lin)
     rows = table.of_kind("inter-area", "local")
     em = electromechanical_eigenvalues(lin)

@@ -4,20 +4,22 @@ The paper (Fig. 10) delays the wide-area measurement by a moderate 350 ms and a 
 (typical delays: 100 ms over fibre to 700 ms over satellite) and claims that the agent with the
 SCS stays effective. This study measures it for every controller of
 :func:`studies.suite.controller_suite` on the linear plant (eq. (3)), over ``n_states`` ringdown
-initial states along the inter-area mode (:func:`toolbox.closedloop.ringdown_states`):
+initial states along the inter-area mode (:func:`toolbox.simulation.closedloop.ringdown_states`):
 
-- the sweep delays x controllers x states through :func:`toolbox.closedloop.evaluate_linear`
+- the sweep delays x controllers x states through
+:func:`toolbox.simulation.closedloop.evaluate_linear`
   with ``EvaluationConfig(delay_s=...)``: cumulative ``P_bar`` (eq. (23)), settling time, peak
   speed deviation, divergence, and the decay ratio of ``P`` (mean over the last second over
   the first: above 1 a run grows even where it has not yet diverged). The full-state LQR needs
   every state, which no delayed PMU channel carries: it runs on the delay-free row only
   (:func:`baselines.lqr.simulate_state_feedback`), as the undelayed performance ceiling;
 - for the static gains (H2 PMU feedback, sparse H2, the J(K) oracle) the delayed spectrum: the
-  inter-area and least damping ratios of :func:`toolbox.closedloop.static_gain_spectrum` and
-  the largest real part and the delay margin (:func:`toolbox.delay.delay_spectrum`,
-  :func:`toolbox.delay.delay_margin`) of the swing model of :func:`baselines.lqr.design_plant`
-  (the gains are blind to the neutral mode, so the full model's spectrum is the swing model's
-  plus a structural zero root at every delay, which the margin must not see);
+  inter-area and least damping ratios of :func:`toolbox.simulation.closedloop.static_gain_spectrum`
+  and the largest real part and the delay margin (:func:`toolbox.simulation.delay.delay_spectrum`,
+  :func:`toolbox.simulation.delay.delay_margin`) of the swing model of
+  :func:`baselines.lqr.design_plant` (the gains are blind to the neutral mode, so the full model's
+  spectrum is the swing model's plus a structural zero root at every delay, which the margin must
+  not see);
 - for every PMU controller the largest tested delay up to which (every tested delay from the
   smallest on) no state diverges and the mean ``P_bar`` stays below PSS only's (by more than
   ``min_gain_pct``; for a static gain its spectrum stable too): the tolerance of
@@ -55,17 +57,17 @@ from studies.common import (
 )
 from studies.figures import save_figure
 from studies.suite import ControllerKind, SuiteEntry, controller_suite, plant
-from toolbox.closedloop import (
+from toolbox.analysis.modal import mode_table
+from toolbox.control.controllers import Controller, StaticGain
+from toolbox.simulation.closedloop import (
     ClosedLoopResult,
     EvaluationConfig,
     evaluate_linear,
     ringdown_states,
     static_gain_spectrum,
 )
-from toolbox.controllers import Controller, StaticGain
-from toolbox.delay import delay_margin, delay_spectrum
-from toolbox.linear import LinearPlant
-from toolbox.modal import mode_table
+from toolbox.simulation.delay import delay_margin, delay_spectrum
+from toolbox.simulation.linear import LinearPlant
 
 __all__ = ["NAME", "TITLE", "DelayRobustnessConfig", "run"]
 
@@ -116,8 +118,8 @@ class DelayRobustnessConfig:
     spectrum_delays_s : tuple of float
         Delays of the static gains' spectra (s), increasing (the damping figure).
     margin_tau_max_s : float
-        Largest delay :func:`toolbox.delay.delay_margin` examines (s): a margin equal to it
-        means "at least".
+        Largest delay :func:`toolbox.simulation.delay.delay_margin` examines (s): a margin equal to
+        it means "at least".
     margin_scan_step_s : float
         Scan spacing of the margin (s).
     featured : str

@@ -6,22 +6,22 @@ imaginary part of eigenvalues are below 0.10 and 0.13" during an oscillation dam
 simulation of the New England model. This study repeats that measurement:
 
 1. the linear plant with the tuned PSS (:func:`studies.suite.plant`), driven by the paper's
-   mechanical-power noise (:class:`toolbox.linear.MechanicalNoise`, ``sigma = 0.01``), rings
-   down from :func:`toolbox.closedloop.ringdown_states` under PSS only and under a static
-   wide-area gain (the H2-optimal PMU feedback on generators 4–7,
+   mechanical-power noise (:class:`toolbox.simulation.linear.MechanicalNoise`, ``sigma = 0.01``),
+   rings down from :func:`toolbox.simulation.closedloop.ringdown_states` under PSS only and under a
+   static wide-area gain (the H2-optimal PMU feedback on generators 4–7,
    :func:`baselines.sparse_lqr.sparse_lqr` at ``gamma = 0``), simulated by
-   :func:`toolbox.linear.simulate_linear`; the wide-area runs are repeated without noise as a
-   reference that separates the error of DMD itself from the effect of the noise;
+   :func:`toolbox.simulation.linear.simulate_linear`; the wide-area runs are repeated without noise
+   as a reference that separates the error of DMD itself from the effect of the noise;
 2. at every control step once a window is full, the last ``window`` PMU measurements, scaled
    as the DRL agent sees them (:meth:`drl.env.GainScaling.observation`), go to each DMD method
-   of :func:`toolbox.dmd.estimate_modes` (``exact``, ``tls``, ``fb``, ``hankel``) at rank
+   of :func:`toolbox.analysis.dmd.estimate_modes` (``exact``, ``tls``, ``fb``, ``hankel``) at rank
    ``rank``, and to the batched exact DMD of the reward (:func:`drl.reward.dmd_eigenvalues`,
    the row ``"reward (exact DMD, rank r)"``);
 3. the estimate nearest to the exact closed-loop inter-area eigenvalue (eigenvalues of
-   ``A - B K C``, :func:`toolbox.closedloop.static_gain_spectrum`, paired with the open-loop
-   inter-area mode by :func:`toolbox.dmd.pair_eigenvalues`) is its estimate, as the reward
-   pairs them; its absolute errors ``|Re est - Re exact|`` and ``|Im est - Im exact|`` (1/s
-   and rad/s) are averaged over every step and run.
+   ``A - B K C``, :func:`toolbox.simulation.closedloop.static_gain_spectrum`, paired with the
+   open-loop inter-area mode by :func:`toolbox.analysis.dmd.pair_eigenvalues`) is its estimate, as
+   the reward pairs them; its absolute errors ``|Re est - Re exact|`` and ``|Im est - Im exact|``
+   (1/s and rad/s) are averaged over every step and run.
 
 4. the estimators of ``tracked`` (:data:`TRACKED`: the DMD variants, ERA, optimized DMD and
    the recursive sliding-window DMD) choose their rank by the optimal hard threshold of the
@@ -69,15 +69,15 @@ from studies.common import (
 )
 from studies.figures import save_figure
 from studies.suite import plant
-from toolbox.closedloop import ringdown_states, static_gain_spectrum
-from toolbox.controllers import PAPER_ACTUATED, StaticGain
-from toolbox.dmd import METHODS, DmdInputError, Method, estimate_modes, pair_eigenvalues
-from toolbox.linear import LinearPlant, MechanicalNoise, simulate_linear
-from toolbox.modal import mode_table
-from toolbox.mode_tracking import track_mode
-from toolbox.streaming_dmd import SlidingDmd
-from toolbox.svd_rank import svht_rank
-from toolbox.sysid import era, optimized_dmd
+from toolbox.analysis.dmd import METHODS, DmdInputError, Method, estimate_modes, pair_eigenvalues
+from toolbox.analysis.modal import mode_table
+from toolbox.analysis.mode_tracking import track_mode
+from toolbox.analysis.streaming_dmd import SlidingDmd
+from toolbox.analysis.svd_rank import svht_rank
+from toolbox.analysis.sysid import era, optimized_dmd
+from toolbox.control.controllers import PAPER_ACTUATED, StaticGain
+from toolbox.simulation.closedloop import ringdown_states, static_gain_spectrum
+from toolbox.simulation.linear import LinearPlant, MechanicalNoise, simulate_linear
 
 __all__ = [
     "NAME",
@@ -155,16 +155,16 @@ class DmdAccuracyConfig:
     rank : int
         DMD rank, the number of poles estimated (default the environment's ``dmd_rank``).
     methods : tuple of str
-        Methods of :func:`toolbox.dmd.estimate_modes`.
+        Methods of :func:`toolbox.analysis.dmd.estimate_modes`.
     noise_free_reference : bool
         Add the wide-area scenario without noise, a reference that separates the error of DMD
         itself from that of the noise (not the paper's setting; no part of the verdict).
     tracked : tuple of str
         Estimators of :data:`TRACKED` run at a rank chosen by the optimal hard threshold of the
-        singular values (:func:`toolbox.svd_rank.svht_rank`; the recursive DMD at full rank)
-        whose inter-area pole is the one whose mode shape matches the exact closed-loop
-        inter-area shape best (:func:`toolbox.mode_tracking.track_mode`), not the one nearest
-        the exact eigenvalue.
+        singular values (:func:`toolbox.analysis.svd_rank.svht_rank`; the recursive DMD at full
+        rank) whose inter-area pole is the one whose mode shape matches the exact closed-loop
+        inter-area shape best (:func:`toolbox.analysis.mode_tracking.track_mode`), not the one
+        nearest the exact eigenvalue.
     snr_floor_db : float
         Window SNR (energy of the inter-area component against the rest, dB) above which the
         mode counts as above the noise floor (the ``*_above_floor`` columns).
@@ -309,7 +309,8 @@ def _linear_plant(case_name: str, dt_s: float) -> LinearPlant:
 
 
 def _nearest(estimates: ComplexArray, exact: complex) -> complex:
-    """The finite estimate nearest ``exact`` (:func:`toolbox.dmd.pair_eigenvalues`), or NaN."""
+    """The finite estimate nearest ``exact`` (:func:`toolbox.analysis.dmd.pair_eigenvalues`), or
+    NaN."""
     ok = estimates[np.isfinite(estimates)]
     if ok.size == 0:
         return complex(np.nan, np.nan)

@@ -2,14 +2,15 @@
 
 The paper tests its controllers on one fault. This study runs every PMU-implementable
 controller of :func:`studies.suite.controller_suite` (the full-state LQR has no nonlinear
-counterpart) through every member of a fault family (:func:`toolbox.fault_family.fault_family`;
-default: a three-phase fault at each end of every line that is not a generator step-up,
-cleared in 80-100 ms by tripping the line, 70 faults on the New England case) on the nonlinear
-plant (:func:`toolbox.closedloop.evaluate_nonlinear`), one run per controller and fault through
+counterpart) through every member of a fault family
+(:func:`toolbox.simulation.fault_family.fault_family`; default: a three-phase fault at each end of
+every line that is not a generator step-up, cleared in 80-100 ms by tripping the line, 70 faults on
+the New England case) on the nonlinear plant
+(:func:`toolbox.simulation.closedloop.evaluate_nonlinear`), one run per controller and fault through
 :func:`studies.common.parallel_map`.
 
 Metrics are measured about the **post-fault** equilibrium (``EvaluationConfig.reference``,
-:mod:`toolbox.equilibrium`): the plant's own equilibrium on the network with the line out,
+:mod:`toolbox.model.equilibrium`): the plant's own equilibrium on the network with the line out,
 the common-mode speed (no governors, ``D = 0``) removed from P(t). The peak ``|d omega|`` is
 absolute (the common mode included). Where that equilibrium cannot be found, the run is
 measured about the pre-fault point and its ``reference`` column says so.
@@ -30,7 +31,7 @@ Verdict: ``"n/a"`` (the paper makes no claim about a fault family); the summary 
 controllers ride through every fault PSS only survives.
 
 **Operating points.** ``operating_points`` is the hook for the same runs on derived operating
-points (load scaling, N-1 outages: ``toolbox.operating_point``, not part of this branch): a
+points (load scaling, N-1 outages: ``toolbox.model.operating_point``, not part of this branch): a
 non-empty tuple is refused until that module provides the plants.
 """
 
@@ -52,11 +53,11 @@ from studies.common import (
     parallel_map,
 )
 from studies.suite import controller_suite, plant
-from toolbox.closedloop import EvaluationConfig, evaluate_nonlinear
-from toolbox.controllers import Controller, OutputLimit
-from toolbox.equilibrium import EquilibriumError
-from toolbox.fault_family import FaultFamilyConfig, fault_family
-from toolbox.scenario import Scenario
+from toolbox.control.controllers import Controller, OutputLimit
+from toolbox.model.equilibrium import EquilibriumError
+from toolbox.simulation.closedloop import EvaluationConfig, evaluate_nonlinear
+from toolbox.simulation.fault_family import FaultFamilyConfig, fault_family
+from toolbox.simulation.scenario import Scenario
 
 __all__ = ["NAME", "TITLE", "FaultFamilyStudyConfig", "run"]
 
@@ -78,14 +79,14 @@ class FaultFamilyStudyConfig:
     Attributes
     ----------
     family : FaultFamilyConfig
-        The faults (:mod:`toolbox.fault_family`); its ``t_end_s`` is each run's duration.
+        The faults (:mod:`toolbox.simulation.fault_family`); its ``t_end_s`` is each run's duration.
     dt_s : float
         Control interval (s).
     delay_s : float
         Communication delay of the wide-area measurement (s).
     reference : {"post-fault", "pre-fault"}
         Point about which P(t), the settling time and the SCS's P are measured
-        (:class:`toolbox.closedloop.EvaluationConfig`).
+        (:class:`toolbox.simulation.closedloop.EvaluationConfig`).
     output_limit_pu : float or None
         Also run every wide-area controller that has no limit of its own with its signal
         clipped to this (rows ``"<name>, |u| <= L pu"``; default 0.05 pu: the static gains,
@@ -131,7 +132,7 @@ class FaultFamilyStudyConfig:
             )
         if self.operating_points:
             raise StudyError(
-                "operating_points: derived operating points need toolbox.operating_point, "
+                "operating_points: derived operating points need toolbox.model.operating_point, "
                 f"which this study does not use yet; expected (), got {self.operating_points!r}"
             )
 

@@ -13,9 +13,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from toolbox.analysis.modal import ModeTable  # noqa: E402
+from toolbox.analysis.participation import GeneratorSelection  # noqa: E402
 from toolbox.atomic import atomic_path  # noqa: E402
-from toolbox.modal import ModeTable  # noqa: E402
-from toolbox.participation import GeneratorSelection  # noqa: E402
 
 __all__ = ["GEN10_COLOUR", "GEN_COLOUR", "plot_mode_shape", "save_figure"]
 

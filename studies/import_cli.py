@@ -1,4 +1,5 @@
-"""``iao case import``: a PST data file (``.m``) into a case folder (:mod:`toolbox.pst_import`).
+"""``iao case import``: a PST data file (``.m``) into a case folder
+(:mod:`toolbox.model.pst_import`).
 
 The subcommand lives in the ``case`` command group. :func:`add_import_parser` adds ``import`` to an
 existing group's sub-parsers (the group dispatches on ``args.case_handler``);
@@ -11,7 +12,7 @@ import argparse
 from collections.abc import Callable
 from typing import Any
 
-from toolbox.pst_import import (
+from toolbox.model.pst_import import (
     DROPPABLE,
     block_inventory,
     pst_to_case,

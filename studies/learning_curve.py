@@ -301,7 +301,9 @@ def scheduler_stages(stage1: Path, stage2: Path | None, blocks: int = 10) -> pd.
     from drl.finetune import NONLINEAR_CURVE_NAME
 
     _, first = _run_record(stage1)
-    parts = [("1: linear", first, "unstable", None)]
+    parts: list[tuple[str, pd.DataFrame, str, str | None]] = [
+        ("1: linear", first, "unstable", None)
+    ]
     if stage2 is not None:
         file = stage2 / NONLINEAR_CURVE_NAME
         if not file.is_file():

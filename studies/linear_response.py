@@ -7,13 +7,13 @@ swinging against the rest, in red) and the rotor-angle differences (Fig. 6), and
 amplitude per oscillation", i.e. the cumulative ``P̄`` is lower.
 
 This study runs every controller of :func:`studies.suite.controller_suite` from the same
-ringdown states (:func:`toolbox.closedloop.ringdown_states`): the figures show one of them
-(:attr:`LinearResponseConfig.plot_state`), the metrics table the mean over
+ringdown states (:func:`toolbox.simulation.closedloop.ringdown_states`): the figures show one of
+them (:attr:`LinearResponseConfig.plot_state`), the metrics table the mean over
 :attr:`LinearResponseConfig.n_states` of them. Every controller runs in
-:func:`toolbox.closedloop.evaluate_linear`, except the full-state LQR (kind ``"state"``, not
-PMU-implementable), which runs in :func:`baselines.lqr.simulate_state_feedback`; both give the
-same :class:`~toolbox.metrics.ClosedLoopMetrics`. One task per controller (all states) goes
-through :func:`studies.common.parallel_map`.
+:func:`toolbox.simulation.closedloop.evaluate_linear`, except the full-state LQR (kind ``"state"``,
+not PMU-implementable), which runs in :func:`baselines.lqr.simulate_state_feedback`; both give the
+same :class:`~toolbox.simulation.metrics.ClosedLoopMetrics`. One task per controller (all states)
+goes through :func:`studies.common.parallel_map`.
 
 Frequency deviations are ``f_0 (omega - 1)`` in Hz (``f_0`` the case's nominal frequency);
 angle differences ``delta_i - delta_10`` in rad.
@@ -36,10 +36,15 @@ from baselines.lqr import simulate_state_feedback
 from studies.common import StudyContext, StudyError, StudyResult, Verdict, parallel_map
 from studies.figures import GEN10_COLOUR, GEN_COLOUR, save_figure
 from studies.suite import FINETUNED, PAPER_SCS_THRESHOLD, SuiteEntry, controller_suite, plant
-from toolbox.closedloop import ClosedLoopResult, EvaluationConfig, evaluate_linear, ringdown_states
-from toolbox.linear import LinearPlant
-from toolbox.linearize import LinearModel
-from toolbox.metrics import ClosedLoopMetrics
+from toolbox.model.linearize import LinearModel
+from toolbox.simulation.closedloop import (
+    ClosedLoopResult,
+    EvaluationConfig,
+    evaluate_linear,
+    ringdown_states,
+)
+from toolbox.simulation.linear import LinearPlant
+from toolbox.simulation.metrics import ClosedLoopMetrics
 
 __all__ = [
     "NAME",
@@ -191,7 +196,7 @@ def evaluate_entry(
     entry : SuiteEntry
         The controller; kind ``"state"`` (full-state LQR, ``u = -K x``) runs in
         :func:`baselines.lqr.simulate_state_feedback`, every other kind in
-        :func:`toolbox.closedloop.evaluate_linear` (``u = -K y`` or ``u = -K(t) y``).
+        :func:`toolbox.simulation.closedloop.evaluate_linear` (``u = -K y`` or ``u = -K(t) y``).
     lin : LinearModel
         The linear model (relative angles).
     x_init : ndarray, shape (n,)

@@ -6,19 +6,19 @@ due to their larger participation factors" (Fig. 2). This study
 
 1. tabulates the electromechanical modes (inter-area and local; eqs. (8)–(9): eigenvalue,
    damped frequency, damping ratio) of the New England model without any PSS and with the
-   shipped tuned PSS (:func:`toolbox.modal.mode_table`);
+   shipped tuned PSS (:func:`toolbox.analysis.modal.mode_table`);
 2. draws Fig. 2 for both plants (speed mode shape and participation of the inter-area mode,
    :func:`studies.figures.plot_mode_shape`);
 3. ranks the generators by their participation in the inter-area mode
-   (:func:`toolbox.participation.select_generators`, each state kind) against the paper's set
-   :data:`toolbox.participation.PAPER_GENERATORS`;
+   (:func:`toolbox.analysis.participation.select_generators`, each state kind) against the paper's
+   set :data:`toolbox.analysis.participation.PAPER_GENERATORS`;
 4. designs, for the paper's set and for the participation set, the H2-optimal PMU feedback
    ``u = -K y`` (:func:`baselines.sparse_lqr.sparse_lqr` at ``gamma = 0``) and the centralized
    full-state LQR ``u = -K x`` (:func:`baselines.lqr.lqr_design`), and compares their H2 cost,
    closed-loop inter-area and least damping ratios (swing model, neutral mode left out) and the
    mean cumulative ``P`` (eq. (23)) over the same ringdown initial states
-   (:func:`toolbox.closedloop.ringdown_states`; PMU designs through
-   :func:`toolbox.closedloop.evaluate_linear`, full-state designs through
+   (:func:`toolbox.simulation.closedloop.ringdown_states`; PMU designs through
+   :func:`toolbox.simulation.closedloop.evaluate_linear`, full-state designs through
    :func:`baselines.lqr.simulate_state_feedback`, both noise-free, so that only the damping
    differs).
 
@@ -56,18 +56,18 @@ from studies.common import (
 )
 from studies.figures import plot_mode_shape, save_figure
 from studies.suite import SuiteEntry, plant
-from toolbox.case import load_case
-from toolbox.closedloop import EvaluationConfig, evaluate_linear, ringdown_states
-from toolbox.controllers import StaticGain
-from toolbox.dynamics import build_model
-from toolbox.linearize import LinearModel, linearize
-from toolbox.modal import ModeTable, mode_table
-from toolbox.participation import (
+from toolbox.analysis.modal import ModeTable, mode_table
+from toolbox.analysis.participation import (
     PAPER_GENERATORS,
     GeneratorSelection,
     StateKind,
     select_generators,
 )
+from toolbox.control.controllers import StaticGain
+from toolbox.model.case import load_case
+from toolbox.model.dynamics import build_model
+from toolbox.model.linearize import LinearModel, linearize
+from toolbox.simulation.closedloop import EvaluationConfig, evaluate_linear, ringdown_states
 
 __all__ = ["NAME", "TITLE", "ModesConfig", "run"]
 

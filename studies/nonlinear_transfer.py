@@ -7,7 +7,8 @@ system, through its three-phase fault (bus 3 on line 3-4 at 0.1 s, cleared at th
 communication delay, and claims that the agent with the SCS damps the inter-area oscillation
 faster than the local PSS alone. This study runs every PMU-implementable controller of
 :func:`studies.suite.controller_suite` (the full-state LQR needs the whole state and has no
-nonlinear counterpart) through :func:`toolbox.closedloop.evaluate_nonlinear` at each delay:
+nonlinear counterpart) through :func:`toolbox.simulation.closedloop.evaluate_nonlinear` at each
+delay:
 
 - Fig. 8: the speed deviations and electrical powers of all ten generators under PSS only and
   under the agent with the SCS (without and with the delay), generator 10 in red;
@@ -16,11 +17,11 @@ nonlinear counterpart) through :func:`toolbox.closedloop.evaluate_nonlinear` at 
   time, control effort, on-fraction, links, and whether, when and why the run diverged (a run
   that loses synchronism stops at that instant and is reported, never raised).
 
-The electrical powers are not part of :class:`~toolbox.closedloop.ClosedLoopResult`: for the
-Fig. 8 panels the same run is repeated with :func:`toolbox.nonlinear.simulate_nonlinear` (the
-evaluator's own call, same interval, delay and end time), whose trajectory carries
-``p_elec_pu`` (system base) computed from the states and the network in force; the repeat is
-checked to give the evaluator's speeds exactly.
+The electrical powers are not part of :class:`~toolbox.simulation.closedloop.ClosedLoopResult`: for
+the Fig. 8 panels the same run is repeated with
+:func:`toolbox.simulation.nonlinear.simulate_nonlinear` (the evaluator's own call, same interval,
+delay and end time), whose trajectory carries ``p_elec_pu`` (system base) computed from the states
+and the network in force; the repeat is checked to give the evaluator's speeds exactly.
 
 Verdict: at each delay the agent with the SCS *beats* PSS only when its run does not diverge and
 its cumulative ``P_bar`` is below PSS only's by more than ``min_gain_pct`` (1 %; a diverged
@@ -51,10 +52,10 @@ from studies.common import (
 )
 from studies.figures import GEN10_COLOUR, GEN_COLOUR, save_figure
 from studies.suite import SuiteEntry, controller_suite, plant
-from toolbox.closedloop import ClosedLoopResult, EvaluationConfig, evaluate_nonlinear
-from toolbox.controllers import Controller, OutputLimit
-from toolbox.nonlinear import simulate_nonlinear
-from toolbox.scenario import load_scenario
+from toolbox.control.controllers import Controller, OutputLimit
+from toolbox.simulation.closedloop import ClosedLoopResult, EvaluationConfig, evaluate_nonlinear
+from toolbox.simulation.nonlinear import simulate_nonlinear
+from toolbox.simulation.scenario import load_scenario
 
 __all__ = ["NAME", "TITLE", "NonlinearTransferConfig", "run"]
 
@@ -93,7 +94,7 @@ class NonlinearTransferConfig:
         a negligible difference does not count.
     output_limit_pu : float or None
         Also run every wide-area controller with its signal clipped to this
-        (:class:`toolbox.controllers.OutputLimit`, rows labelled ``"<name>, |u| <= L pu"``):
+        (:class:`toolbox.control.controllers.OutputLimit`, rows labelled ``"<name>, |u| <= L pu"``):
         the paper sets no limit, and without one the angle feedback of a gain answers the
         post-fault operating point with an unbounded exciter signal. ``None``: no such rows.
     """

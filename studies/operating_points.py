@@ -2,7 +2,7 @@
 
 Every design of :func:`studies.suite.controller_suite` (and both agents) is made, or trained, on
 the nominal New England operating point. This study runs each of them, unchanged, on derived
-operating points (:mod:`toolbox.operating_point`: N-1 line outages and load scaling, the local
+operating points (:mod:`toolbox.model.operating_point`: N-1 line outages and load scaling, the local
 PSS kept as tuned at nominal), from the inter-area ringdown states of *that* point's linear
 model, and compares each with PSS only at the same point. A point is built and linearized once
 per task (:func:`studies.common.parallel_map`, one task per point).
@@ -37,15 +37,15 @@ import pandas as pd
 
 from studies.common import StudyContext, StudyError, StudyResult, one_blas_thread, parallel_map
 from studies.suite import controller_suite
-from toolbox.case import load_case
-from toolbox.closedloop import EvaluationConfig, evaluate_linear, ringdown_states
-from toolbox.controllers import Controller, StaticGain, SwitchingControl
-from toolbox.dynamic import controller_matrices, lti_spectrum
-from toolbox.dynamics import build_model
-from toolbox.linearize import LinearModel, linearize
-from toolbox.metrics import p_index
-from toolbox.operating_point import OperatingPoint, derive_case
-from toolbox.pss import tuned_pss
+from toolbox.control.controllers import Controller, StaticGain, SwitchingControl
+from toolbox.control.dynamic import controller_matrices, lti_spectrum
+from toolbox.control.pss import tuned_pss
+from toolbox.model.case import load_case
+from toolbox.model.dynamics import build_model
+from toolbox.model.linearize import LinearModel, linearize
+from toolbox.model.operating_point import OperatingPoint, derive_case
+from toolbox.simulation.closedloop import EvaluationConfig, evaluate_linear, ringdown_states
+from toolbox.simulation.metrics import p_index
 
 __all__ = ["NAME", "TITLE", "OperatingPointsConfig", "point_model", "run", "stability_over_points"]
 
@@ -133,10 +133,11 @@ def stability_over_points(
     controller: Any, *, case_name: str = "new-england",
     points: tuple[OperatingPoint, ...] = DEFAULT_POINTS,
 ) -> pd.DataFrame:  # fmt: skip
-    """Whether an LTI controller (static gain, :class:`~toolbox.dynamic.LtiController`, a
+    """Whether an LTI controller (static gain, :class:`~toolbox.control.dynamic.LtiController`, a
     channel's controller) keeps each point's closed loop stable: one row per point with
     ``max_real_per_s`` of the closed loop (structural zeros left out,
-    :func:`toolbox.dynamic.lti_spectrum`), ``stable``, and whether PSS only is stable there."""
+    :func:`toolbox.control.dynamic.lti_spectrum`), ``stable``, and whether PSS only is stable
+    there."""
     rows = []
     for point in points:
         lin = point_model(case_name, point)

@@ -1,13 +1,14 @@
-"""``iao scenarios list|write``: the fault family (:mod:`toolbox.fault_family`) on the command line.
+"""``iao scenarios list|write``: the fault family (:mod:`toolbox.simulation.fault_family`) on the
+command line.
 
 ``iao scenarios list`` prints the family as a table (name, kind, line, bus, clearing time,
 islanded buses; the members left out for islanding are marked ``skipped``);
 ``iao scenarios write --out DIR`` writes one TOML file per member into ``DIR`` (read back by
-``--scenario DIR/NAME.toml`` of ``iao simulate`` and by :func:`toolbox.scenario.load_scenario`).
-Both take the family's settings: ``--case``, ``--lines 3-4,16-17`` (default every line that is
-not a generator step-up), ``--clearing LOW,HIGH`` (s), ``--far-end-lag`` (s), ``--fault-time``
-(s), ``--t-end`` (s), ``--seed``, ``--line-trips``, ``--load-steps BUS,BUS`` with
-``--load-step DP,DQ`` (pu), ``--no-faults``, ``--keep-islanding``.
+``--scenario DIR/NAME.toml`` of ``iao simulate`` and by
+:func:`toolbox.simulation.scenario.load_scenario`). Both take the family's settings: ``--case``,
+``--lines 3-4,16-17`` (default every line that is not a generator step-up), ``--clearing LOW,HIGH``
+(s), ``--far-end-lag`` (s), ``--fault-time`` (s), ``--t-end`` (s), ``--seed``, ``--line-trips``,
+``--load-steps BUS,BUS`` with ``--load-step DP,DQ`` (pu), ``--no-faults``, ``--keep-islanding``.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from typing import Any
 
 import pandas as pd
 
-from toolbox.fault_family import (
+from toolbox.simulation.fault_family import (
     FaultFamily,
     FaultFamilyConfig,
     FaultFamilyError,
@@ -61,7 +62,7 @@ def _buses(text: str) -> tuple[int, ...]:
 
 
 def family_config(args: argparse.Namespace) -> FaultFamilyConfig:
-    """The :class:`~toolbox.fault_family.FaultFamilyConfig` of the parsed options."""
+    """The :class:`~toolbox.simulation.fault_family.FaultFamilyConfig` of the parsed options."""
     lo, hi = _floats(args.clearing, "--clearing", 2)
     dp, dq = _floats(args.load_step, "--load-step", 2)
     buses = _buses(args.load_steps) if args.load_steps else ()

@@ -1,26 +1,26 @@
 """The switching threshold of the SCS against the cumulative index P̄ (the paper's Fig. 4).
 
-The switching control strategy (eq. (22), :class:`toolbox.controllers.SwitchingControl`) keeps the
-wide-area agent on while ``P(t) > r`` (eq. (23)) and hands over to the local PSS below. The paper
-(§IV-A, Fig. 4) sweeps ``r`` over 20 initial states, normalizes each state's cumulative
+The switching control strategy (eq. (22), :class:`toolbox.control.controllers.SwitchingControl`)
+keeps the wide-area agent on while ``P(t) > r`` (eq. (23)) and hands over to the local PSS below.
+The paper (§IV-A, Fig. 4) sweeps ``r`` over 20 initial states, normalizes each state's cumulative
 ``P̄ = sum_t P(t)`` max–min over the thresholds, and finds the mean normalized curve minimal at
 ``r̂ ≈ 0.06``, rising monotonically after it.
 
 Units
-    ``P(t)`` here is :func:`toolbox.metrics.p_index` (speeds in rad/s about the mean speed,
-    each term a mean; see :mod:`toolbox.metrics`), in which a ringdown of
-    :func:`toolbox.closedloop.ringdown_states` starts at ``P ≈ 0.005–0.05``. The paper leaves its
-    weights and units open, so its 0.06 need not mean the same. The grid is therefore taken from
-    the data: ``n_thresholds`` values log-spaced from ``low_fraction`` times the median initial
-    ``P(0)`` up to the largest ``P(0)``, plus ``r → 0`` (the agent always on: the plain
-    :class:`~toolbox.controllers.PolicyGain`, since the SCS needs ``r > 0``) and the paper's
+    ``P(t)`` here is :func:`toolbox.simulation.metrics.p_index` (speeds in rad/s about the mean
+    speed, each term a mean; see :mod:`toolbox.simulation.metrics`), in which a ringdown of
+    :func:`toolbox.simulation.closedloop.ringdown_states` starts at ``P ≈ 0.005–0.05``. The paper
+    leaves its weights and units open, so its 0.06 need not mean the same. The grid is therefore
+    taken from the data: ``n_thresholds`` values log-spaced from ``low_fraction`` times the median
+    initial ``P(0)`` up to the largest ``P(0)``, plus ``r → 0`` (the agent always on: the plain
+    :class:`~toolbox.control.controllers.PolicyGain`, since the SCS needs ``r > 0``) and the paper's
     0.06. A threshold above every ``P(t)`` of a run never switches the agent on: that run *is*
     PSS only.
 
-Every run is :func:`toolbox.closedloop.evaluate_linear` on the linear plant (no noise, no delay):
-one task per initial state (all thresholds), swept with :func:`studies.common.parallel_map`. A run
-that leaves the angle limit stops early (``diverged``); its ``P̄`` (a lower bound) is kept and the
-runs are counted in the tables.
+Every run is :func:`toolbox.simulation.closedloop.evaluate_linear` on the linear plant (no noise, no
+delay): one task per initial state (all thresholds), swept with :func:`studies.common.parallel_map`.
+A run that leaves the angle limit stops early (``diverged``); its ``P̄`` (a lower bound) is kept and
+the runs are counted in the tables.
 """
 
 from __future__ import annotations
@@ -40,11 +40,11 @@ from drl.policy import load_policy
 from studies.common import StudyContext, StudyError, StudyResult, Verdict, parallel_map
 from studies.figures import GEN10_COLOUR, GEN_COLOUR, save_figure
 from studies.suite import PAPER_SCS_THRESHOLD, plant
-from toolbox.closedloop import EvaluationConfig, evaluate_linear, ringdown_states
-from toolbox.controllers import Controller, SwitchingControl
-from toolbox.linear import LinearPlant
-from toolbox.linearize import LinearModel
-from toolbox.metrics import p_index
+from toolbox.control.controllers import Controller, SwitchingControl
+from toolbox.model.linearize import LinearModel
+from toolbox.simulation.closedloop import EvaluationConfig, evaluate_linear, ringdown_states
+from toolbox.simulation.linear import LinearPlant
+from toolbox.simulation.metrics import p_index
 
 __all__ = [
     "NAME",
@@ -199,9 +199,9 @@ def sweep_state(task: ScsTask) -> ScsStateResult:
 
     Notes
     -----
-    Each run is :func:`toolbox.closedloop.evaluate_linear` and ``P̄`` its
-    :attr:`~toolbox.metrics.ClosedLoopMetrics.cumulative_p` (eq. (23) summed over the control
-    instants). Deterministic: no noise, and the task carries its state.
+    Each run is :func:`toolbox.simulation.closedloop.evaluate_linear` and ``P̄`` its
+    :attr:`~toolbox.simulation.metrics.ClosedLoopMetrics.cumulative_p` (eq. (23) summed over the
+    control instants). Deterministic: no noise, and the task carries its state.
     """
     lin, lplant = _linear(task.case_name, task.dt_s)
     policy = task.policy

@@ -48,7 +48,7 @@ from baselines.sparse_lqr import (
 from studies.common import StudyContext, StudyError, StudyResult, one_blas_thread
 from studies.figures import save_figure
 from studies.suite import plant
-from toolbox.controllers import PAPER_ACTUATED
+from toolbox.control.controllers import PAPER_ACTUATED
 
 __all__ = ["NAME", "TITLE", "SparsityConfig", "run"]
 

@@ -4,7 +4,7 @@
 (relative angles, generator 10 the reference): the plant of every study.
 
 :func:`controller_suite` designs the wide-area controllers on it, all acting on the paper's
-generators 4–7 (:data:`toolbox.controllers.PAPER_ACTUATED`) so that they compete on equal
+generators 4–7 (:data:`toolbox.control.controllers.PAPER_ACTUATED`) so that they compete on equal
 actuators:
 
 ========================  ==========  =========================================================
@@ -58,12 +58,12 @@ from baselines.oracle import oracle_design
 from baselines.sparse_lqr import SparseConfig, sparse_lqr, sparse_lqr_path
 from baselines.wadc_design import design_channel_h2
 from toolbox.atomic import atomic_path
-from toolbox.case import load_case
-from toolbox.channel import WadcChannel
-from toolbox.controllers import PAPER_ACTUATED, Controller, StaticGain, SwitchingControl
-from toolbox.dynamics import PowerSystemModel, build_model
-from toolbox.linearize import LinearModel, linearize
-from toolbox.pss import tuned_pss
+from toolbox.control.channel import WadcChannel
+from toolbox.control.controllers import PAPER_ACTUATED, Controller, StaticGain, SwitchingControl
+from toolbox.control.pss import tuned_pss
+from toolbox.model.case import load_case
+from toolbox.model.dynamics import PowerSystemModel, build_model
+from toolbox.model.linearize import LinearModel, linearize
 
 __all__ = [
     "FINETUNED",
@@ -183,8 +183,11 @@ def _cache_file(case_name: str, actuated: tuple[int, ...], quick: bool, loss: fl
     h = hashlib.sha256()
     for arr in (lin.A, lin.B_vref, lin.B_pm, lin.C):
         h.update(np.ascontiguousarray(arr).tobytes())
-    h.update(repr((_CACHE_VERSION, case_name, actuated, quick, loss, SUITE_CHANNEL,
-                   SUITE_CHANNEL_RHO)).encode())
+    h.update(
+        repr(
+            (_CACHE_VERSION, case_name, actuated, quick, loss, SUITE_CHANNEL, SUITE_CHANNEL_RHO)
+        ).encode()
+    )
     return _DESIGN_CACHE[-1] / f"designs-{h.hexdigest()[:16]}.npz"
 
 
@@ -360,7 +363,7 @@ def scheduler_scs_threshold(agent: Path, case_name: str = "new-england", count: 
     with the least mean ``P_bar`` over ``count`` validation ringdowns of the linear plant
     (seed :data:`SCS_VALIDATION_SEED`, none of the studies' states), ties to the larger one."""
     from drl.policy import load_policy
-    from toolbox.closedloop import evaluate_linear, ringdown_states
+    from toolbox.simulation.closedloop import evaluate_linear, ringdown_states
 
     lin = plant(case_name).lin
     states = ringdown_states(lin, count=count, seed=SCS_VALIDATION_SEED)

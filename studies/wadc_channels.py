@@ -19,20 +19,20 @@ import pandas as pd
 
 from baselines.wadc_design import design_channel_h2
 from toolbox.atomic import atomic_write_text
-from toolbox.case import load_case
-from toolbox.channel import WadcChannel
-from toolbox.closedloop import (
+from toolbox.control.channel import WadcChannel
+from toolbox.control.controllers import Controller, StaticGain, save_static_gain
+from toolbox.control.dynamic import gain_margin, lti_spectrum
+from toolbox.control.pss import tuned_pss
+from toolbox.model.case import load_case
+from toolbox.model.dynamics import build_model
+from toolbox.model.linearize import LinearModel, linearize
+from toolbox.simulation.closedloop import (
     EvaluationConfig,
     evaluate_linear,
     evaluate_nonlinear,
     ringdown_states,
 )
-from toolbox.controllers import Controller, StaticGain, save_static_gain
-from toolbox.dynamic import gain_margin, lti_spectrum
-from toolbox.dynamics import build_model
-from toolbox.linearize import LinearModel, linearize
-from toolbox.pss import tuned_pss
-from toolbox.scenario import load_scenario
+from toolbox.simulation.scenario import load_scenario
 
 #: (label, channel, min gain margin) of each design.
 DESIGNS: tuple[tuple[str, WadcChannel, float | None], ...] = (

@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from toolbox.case import Case, PssData, load_case
-from toolbox.dynamics import PowerSystemModel, build_model
-from toolbox.linearize import LinearModel, linearize
-from toolbox.loadflow import LoadFlowResult, solve_load_flow
+from toolbox.model.case import Case, PssData, load_case
+from toolbox.model.dynamics import PowerSystemModel, build_model
+from toolbox.model.linearize import LinearModel, linearize
+from toolbox.model.loadflow import LoadFlowResult, solve_load_flow
 
 DATA = Path(__file__).parent / "data"
 
@@ -60,6 +60,6 @@ def ne_linear(ne_model: PowerSystemModel) -> LinearModel:
 @pytest.fixture(scope="session")
 def ne_model_tuned(ne_case: Case, ne_load_flow: LoadFlowResult) -> PowerSystemModel:
     """The New England model with the shipped tuned PSS (the plant of every closed-loop study)."""
-    from toolbox.pss import tuned_pss
+    from toolbox.control.pss import tuned_pss
 
     return build_model(ne_case, pss=tuned_pss("new-england"), load_flow=ne_load_flow)

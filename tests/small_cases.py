@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from toolbox.case import BusData, Case, ExciterData, LineData, MachineData, validate_case
+from toolbox.model.case import BusData, Case, ExciterData, LineData, MachineData, validate_case
 
 
 def _bus(**cols: list[float]) -> BusData:

@@ -1,4 +1,5 @@
-"""Tests of toolbox.case: the packaged New England data, the loader and every validation rule."""
+"""Tests of toolbox.model.case: the packaged New England data, the loader, every validation
+rule."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import toolbox.cases
-from toolbox.case import (
+from toolbox.model.case import (
     BusData,
     Case,
     CaseDataError,

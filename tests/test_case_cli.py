@@ -11,9 +11,9 @@ import pandas as pd
 import pytest
 
 from studies.cli import main
-from toolbox.case import load_case, load_pss_table
-from toolbox.operating_point import OperatingPoint, derive_case
-from toolbox.pss import tuned_pss
+from toolbox.control.pss import tuned_pss
+from toolbox.model.case import load_case, load_pss_table
+from toolbox.model.operating_point import OperatingPoint, derive_case
 
 
 def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:

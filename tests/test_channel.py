@@ -8,14 +8,14 @@ import control
 import numpy as np
 import pytest
 
-from toolbox.channel import (
+from toolbox.control.channel import (
     ChannelError,
     WadcChannel,
     load_channel,
     load_wadc_controller,
 )
-from toolbox.controllers import OutputLimit, StaticGain, load_static_gain, save_static_gain
-from toolbox.dynamic import LtiController, reset_controller
+from toolbox.control.controllers import OutputLimit, StaticGain, load_static_gain, save_static_gain
+from toolbox.control.dynamic import LtiController, reset_controller
 
 
 def test_selections() -> None:

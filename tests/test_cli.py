@@ -11,7 +11,7 @@ import pytest
 
 from studies.cli import main
 from tests.conftest import DATA, example_pss
-from toolbox.case import write_pss_table
+from toolbox.model.case import write_pss_table
 
 
 def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
@@ -103,7 +103,7 @@ def test_select_json_and_figure(tmp_path: Path, capsys: pytest.CaptureFixture[st
 
 
 def test_tune_pss_writes_a_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from toolbox.case import load_pss_table
+    from toolbox.model.case import load_pss_table
 
     out_file = tmp_path / "pss.csv"
     code, out, _ = _run(capsys, "tune-pss", "--out", str(out_file))
@@ -114,7 +114,7 @@ def test_tune_pss_writes_a_table(tmp_path: Path, capsys: pytest.CaptureFixture[s
 
 
 def _gain_file(tmp_path: Path) -> Path:
-    from toolbox.controllers import StaticGain, save_static_gain
+    from toolbox.control.controllers import StaticGain, save_static_gain
 
     k = np.zeros((4, 19))
     for row, gen in enumerate((4, 5, 6, 7)):
@@ -184,7 +184,7 @@ def test_evaluate_ringdowns_mean_and_std(
     # the mean over N states equals N single runs with those states
     single = []
     from studies.suite import plant
-    from toolbox.closedloop import evaluate_linear, ringdown_states
+    from toolbox.simulation.closedloop import evaluate_linear, ringdown_states
 
     lin = plant().lin
     for x in ringdown_states(lin, count=3, seed=0):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from studies.cli import main
-from toolbox.controllers import load_static_gain
+from toolbox.control.controllers import load_static_gain
 
 
 def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
@@ -104,7 +104,7 @@ def test_design_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixtur
 def test_design_on_a_channel_then_simulate(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from toolbox.channel import WadcChannel, load_channel
+    from toolbox.control.channel import WadcChannel, load_channel
 
     out = tmp_path / "h2_angles.npz"
     code, text, _ = _run(capsys, "design", "--controller", "lqr", "--channel", "angles",
@@ -135,7 +135,14 @@ def test_design_check_points_records_stability_over_operating_points(
     assert code == 0 and "stable at 7 of 7 derived operating points" in text
     points = _record(out)["operating_points"]
     assert [p["point"] for p in points] == [  # type: ignore[index]
-        "out14-15", "out17-18", "out16-17", "out21-22", "out4-14", "load0p95", "load1p05"]
+        "out14-15",
+        "out17-18",
+        "out16-17",
+        "out21-22",
+        "out4-14",
+        "load0p95",
+        "load1p05",
+    ]
     assert all(p["stable"] and p["max_real_per_s"] < 0 for p in points)  # type: ignore[index]
     # the nominal H2 PMU gain is unstable with 16-17 or 21-22 out and at load 0.95 (a slow
     # real mode, docs/operating_points.md)

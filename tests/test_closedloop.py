@@ -8,17 +8,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from toolbox.closedloop import (
+from toolbox.analysis.modal import mode_table
+from toolbox.control.controllers import StaticGain, SwitchingControl
+from toolbox.model.dynamics import PowerSystemModel
+from toolbox.model.linearize import LinearModel, linearize
+from toolbox.simulation.closedloop import (
     EvaluationConfig,
     evaluate_linear,
     ringdown_states,
     static_gain_spectrum,
 )
-from toolbox.controllers import StaticGain, SwitchingControl
-from toolbox.dynamics import PowerSystemModel
-from toolbox.linear import MechanicalNoise
-from toolbox.linearize import LinearModel, linearize
-from toolbox.modal import mode_table
+from toolbox.simulation.linear import MechanicalNoise
 
 
 @pytest.fixture(scope="module")
@@ -120,8 +120,8 @@ def test_noise_and_save(tmp_path: Path, rel: LinearModel) -> None:
 def test_nonlinear_ringdown_agrees_with_linear(
     ne_model_tuned: PowerSystemModel, rel: LinearModel
 ) -> None:
-    from toolbox.closedloop import evaluate_nonlinear, full_state
-    from toolbox.scenario import Scenario
+    from toolbox.simulation.closedloop import evaluate_nonlinear, full_state
+    from toolbox.simulation.scenario import Scenario
 
     x0 = 0.1 * ringdown_states(rel, count=1, seed=0)[0]  # small swing: linear regime
     ctl = _speed_feedback(10.0)
@@ -140,8 +140,8 @@ def test_nonlinear_ringdown_agrees_with_linear(
 
 
 def test_nonlinear_fault_pss_only(ne_model_tuned: PowerSystemModel) -> None:
-    from toolbox.closedloop import evaluate_nonlinear
-    from toolbox.scenario import load_scenario
+    from toolbox.simulation.closedloop import evaluate_nonlinear
+    from toolbox.simulation.scenario import load_scenario
 
     res = evaluate_nonlinear(ne_model_tuned, load_scenario("paper-fault"))
     assert not res.metrics.diverged and res.metrics.links == 0
@@ -152,7 +152,7 @@ def test_nonlinear_fault_pss_only(ne_model_tuned: PowerSystemModel) -> None:
 def test_full_state_errors(
     ne_model_tuned: PowerSystemModel, rel: LinearModel, ne_model: PowerSystemModel
 ) -> None:
-    from toolbox.closedloop import full_state
+    from toolbox.simulation.closedloop import full_state
 
     with pytest.raises(ValueError, match=r"dx_rel: expected shape \(93,\)"):
         full_state(ne_model_tuned, rel, np.zeros(5))

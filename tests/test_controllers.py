@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from toolbox.controllers import (
+from toolbox.control.controllers import (
     PAPER_ACTUATED,
     Controller,
     ControllerError,
@@ -15,7 +15,7 @@ from toolbox.controllers import (
     SwitchingControl,
     measurement_generators,
 )
-from toolbox.metrics import p_index
+from toolbox.simulation.metrics import p_index
 
 
 def test_static_gain() -> None:
@@ -85,7 +85,7 @@ def test_measurement_generators() -> None:
 def test_gain_file_round_trip(tmp_path) -> None:  # type: ignore[no-untyped-def]
     import numpy as np
 
-    from toolbox.controllers import load_static_gain, save_static_gain
+    from toolbox.control.controllers import load_static_gain, save_static_gain
 
     k = StaticGain(np.arange(4 * 19, dtype=float).reshape(4, 19), name="lqr")
     path = save_static_gain(k, tmp_path / "K.npz", record={"rho": 0.1})

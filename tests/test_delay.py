@@ -1,4 +1,4 @@
-"""Tests of toolbox.delay: Padé approximants, the spectral method, the delay margin."""
+"""Tests of toolbox.simulation.delay: Padé approximants, the spectral method, the delay margin."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from scipy.signal import besselap
 from scipy.special import lambertw
 
-from toolbox.delay import (
+from toolbox.simulation.delay import (
     DelayError,
     delay_margin,
     delay_spectrum,

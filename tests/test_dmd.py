@@ -11,8 +11,8 @@ import scipy.linalg
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import toolbox.dmd
-from toolbox.dmd import (
+import toolbox.analysis.dmd
+from toolbox.analysis.dmd import (
     METHODS,
     DmdInputError,
     DmdResult,
@@ -465,7 +465,7 @@ def test_permuting_channels_keeps_poles(method: Method, seed: int) -> None:
 
 
 def test_docstring_examples() -> None:
-    assert doctest.testmod(toolbox.dmd, raise_on_error=False).failed == 0
+    assert doctest.testmod(toolbox.analysis.dmd, raise_on_error=False).failed == 0
 
 
 # --------------------------------------------------------------------------------------------------

@@ -6,10 +6,8 @@ import control
 import numpy as np
 import pytest
 
-from toolbox.closedloop import evaluate_linear, evaluate_nonlinear, ringdown_states
-from toolbox.controllers import ControllerError, OutputLimit, StaticGain
-from toolbox.delay import delay_margin
-from toolbox.dynamic import (
+from toolbox.control.controllers import ControllerError, OutputLimit, StaticGain
+from toolbox.control.dynamic import (
     DynamicController,
     LtiController,
     as_controller,
@@ -19,10 +17,12 @@ from toolbox.dynamic import (
     lti_spectrum,
     reset_controller,
 )
-from toolbox.dynamics import PowerSystemModel
-from toolbox.linear import LinearPlant, simulate_linear
-from toolbox.linearize import LinearModel, linearize
-from toolbox.scenario import load_scenario
+from toolbox.model.dynamics import PowerSystemModel
+from toolbox.model.linearize import LinearModel, linearize
+from toolbox.simulation.closedloop import evaluate_linear, evaluate_nonlinear, ringdown_states
+from toolbox.simulation.delay import delay_margin
+from toolbox.simulation.linear import LinearPlant, simulate_linear
+from toolbox.simulation.scenario import load_scenario
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +65,7 @@ def test_trivial_states_equal_the_static_limit(rel: LinearModel) -> None:
 def test_trivial_states_equal_the_static_limit_nonlinear(
     ne_model_tuned: PowerSystemModel,
 ) -> None:
-    from toolbox.closedloop import EvaluationConfig
+    from toolbox.simulation.closedloop import EvaluationConfig
 
     gain = _speed_feedback(10.0)
     cfg = EvaluationConfig(t_end_s=1.0)
@@ -143,7 +143,7 @@ def test_gain_margin_scales_with_the_gain(rel: LinearModel) -> None:
 
 
 def test_delay_margin_matches_the_scan(rel: LinearModel) -> None:
-    from toolbox.dynamic import _deflate, _loop_matrices
+    from toolbox.control.dynamic import _deflate, _loop_matrices
 
     gain = _speed_feedback(20.0)
     tau = lti_delay_margin(rel, gain, tau_max_s=1.0)

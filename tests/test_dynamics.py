@@ -9,10 +9,10 @@ import pytest
 
 from tests.conftest import example_pss
 from tests.small_cases import classical_smib_mode, smib_case
-from toolbox.case import Case
-from toolbox.dynamics import ModelError, PowerSystemModel, build_model
-from toolbox.linearize import linearize
-from toolbox.loadflow import LoadFlowResult, solve_load_flow
+from toolbox.model.case import Case
+from toolbox.model.dynamics import ModelError, PowerSystemModel, build_model
+from toolbox.model.linearize import linearize
+from toolbox.model.loadflow import LoadFlowResult, solve_load_flow
 
 
 def test_equilibrium_residual(ne_model: PowerSystemModel, ne_model_pss: PowerSystemModel) -> None:

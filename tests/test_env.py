@@ -266,7 +266,7 @@ def test_stable_baselines3_ddpg_runs_unchanged() -> None:
 
 
 def test_p_index_reward_is_minus_p_of_the_next_measurement() -> None:
-    from toolbox.metrics import p_index
+    from toolbox.simulation.metrics import p_index
 
     cfg = EnvConfig(eigen_source="exact", reward="p_index", noise_sigma=0.0)
     system = build_system(cfg)
@@ -298,7 +298,7 @@ from drl.env import (  # noqa: E402
     shield_action,
     unstable_penalty,
 )
-from toolbox.controllers import load_static_gain  # noqa: E402
+from toolbox.control.controllers import load_static_gain  # noqa: E402
 
 SCHEDULED = EnvConfig(action="scheduled", eigen_source="exact", reward="p_index", noise_sigma=0.0)
 
@@ -397,7 +397,7 @@ def test_base_gain_file_errors(tmp_path) -> None:  # type: ignore[no-untyped-def
         ActionMap.from_config(
             EnvConfig(action="residual", base_gain=str(tmp_path / "none.npz")), n_mac=10
         )
-    from toolbox.controllers import StaticGain, save_static_gain
+    from toolbox.control.controllers import StaticGain, save_static_gain
 
     other = save_static_gain(StaticGain(np.zeros((2, 19)), actuated=(1, 2)), tmp_path / "k.npz")
     with pytest.raises(EnvConfigError, match=r"drives generators \(1, 2\)"):

@@ -18,11 +18,11 @@ from drl.env import (
 )
 from drl.policy import ScheduledChannel, load_policy
 from drl.train import TrainConfig, train
-from toolbox.channel import load_channel, load_wadc_controller
-from toolbox.closedloop import EvaluationConfig, evaluate_linear
-from toolbox.controllers import OutputLimit, load_static_gain
-from toolbox.dynamic import lti_spectrum
-from toolbox.linearize import LinearModel
+from toolbox.control.channel import load_channel, load_wadc_controller
+from toolbox.control.controllers import OutputLimit, load_static_gain
+from toolbox.control.dynamic import lti_spectrum
+from toolbox.model.linearize import LinearModel
+from toolbox.simulation.closedloop import EvaluationConfig, evaluate_linear
 
 CHANNEL_GAIN = Path(__file__).parents[1] / "drl" / "gains" / "h2-channel-sd-4567.npz"
 CHANNEL_ENV = EnvConfig(action="scheduled", schedule="rows", base_gain=str(CHANNEL_GAIN),

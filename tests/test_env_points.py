@@ -16,9 +16,9 @@ from drl.env import (
     initial_batch,
     shield_action,
 )
-from toolbox.closedloop import evaluate_linear, ringdown_states
-from toolbox.controllers import load_static_gain
-from toolbox.dynamic import lti_spectrum
+from toolbox.control.controllers import load_static_gain
+from toolbox.control.dynamic import lti_spectrum
+from toolbox.simulation.closedloop import evaluate_linear, ringdown_states
 
 #: The H2 base is stable at nominal and unstable with line 16-21 out (max Re +0.18 1/s).
 FAMILY = EnvConfig(action="scheduled", schedule="rows-split", schedule_span=1.0,

@@ -1,4 +1,4 @@
-"""toolbox.equilibrium: the post-disturbance relative equilibrium and the metrics about it."""
+"""toolbox.model.equilibrium: the post-disturbance relative equilibrium and the metrics about it."""
 
 from __future__ import annotations
 
@@ -15,11 +15,10 @@ from studies.cli import main
 from studies.suite import plant
 from tests.small_cases import two_bus_case
 from tests.test_governor import governors
-from toolbox.case import load_case
-from toolbox.closedloop import EvaluationConfig, evaluate_nonlinear
-from toolbox.controllers import StaticGain, SwitchingControl
-from toolbox.dynamics import PowerSystemModel, build_model
-from toolbox.equilibrium import (
+from toolbox.control.controllers import StaticGain, SwitchingControl
+from toolbox.model.case import load_case
+from toolbox.model.dynamics import PowerSystemModel, build_model
+from toolbox.model.equilibrium import (
     EquilibriumError,
     MeasurementReference,
     ReferencedSwitching,
@@ -29,9 +28,10 @@ from toolbox.equilibrium import (
     relative_equilibrium,
     speed_offset_equilibrium,
 )
-from toolbox.loadflow import solve_load_flow
-from toolbox.nonlinear import simulate_nonlinear
-from toolbox.scenario import LineTrip, LoadStep, Scenario, load_scenario
+from toolbox.model.loadflow import solve_load_flow
+from toolbox.simulation.closedloop import EvaluationConfig, evaluate_nonlinear
+from toolbox.simulation.nonlinear import simulate_nonlinear
+from toolbox.simulation.scenario import LineTrip, LoadStep, Scenario, load_scenario
 
 CASES = Path(__file__).resolve().parents[1] / "toolbox" / "cases"
 

@@ -1,4 +1,5 @@
-"""toolbox.fault_family: the generated faults, their clearing times, islanding, TOML round trip."""
+"""toolbox.simulation.fault_family: the generated faults, their clearing times, islanding, TOML
+round trip."""
 
 from __future__ import annotations
 
@@ -7,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from toolbox.case import load_case
-from toolbox.fault_family import (
+from toolbox.model.case import load_case
+from toolbox.simulation.fault_family import (
     FaultFamilyConfig,
     FaultFamilyError,
     fault_family,
@@ -17,7 +18,7 @@ from toolbox.fault_family import (
     step_up_lines,
     write_scenario,
 )
-from toolbox.scenario import (
+from toolbox.simulation.scenario import (
     BusFault,
     ClearFaultFarEnd,
     ClearFaultNearEnd,

@@ -20,8 +20,8 @@ from drl.finetune import (
 )
 from drl.policy import SHIPPED_AGENT, SHIPPED_SCHEDULER, load_policy
 from drl.train import SCHEDULER_ZETA_FLOOR
-from toolbox.controllers import OutputLimit
-from toolbox.fault_family import FaultFamilyConfig, fault_family
+from toolbox.control.controllers import OutputLimit
+from toolbox.simulation.fault_family import FaultFamilyConfig, fault_family
 
 #: 4 training faults (both ends of 3-4 and 16-17 ... minus the held-out ones), 4 s each.
 QUICK = FinetuneConfig(family=FaultFamilyConfig.quick(), episodes=4, learning_starts=8,

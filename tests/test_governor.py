@@ -10,12 +10,19 @@ import numpy as np
 import pytest
 
 from tests.small_cases import two_bus_case
-from toolbox.case import Case, CaseDataError, GovernorData, load_case, validate_case, write_case
-from toolbox.dynamics import ModelError, PowerSystemModel, build_model
-from toolbox.linearize import complex_step_jacobians, linearize
-from toolbox.loadflow import solve_load_flow
-from toolbox.nonlinear import rhs_numba, simulate_nonlinear
-from toolbox.scenario import LoadStep, Scenario, load_scenario
+from toolbox.model.case import (
+    Case,
+    CaseDataError,
+    GovernorData,
+    load_case,
+    validate_case,
+    write_case,
+)
+from toolbox.model.dynamics import ModelError, PowerSystemModel, build_model
+from toolbox.model.linearize import complex_step_jacobians, linearize
+from toolbox.model.loadflow import solve_load_flow
+from toolbox.simulation.nonlinear import rhs_numba, simulate_nonlinear
+from toolbox.simulation.scenario import LoadStep, Scenario, load_scenario
 
 GOVERNOR_GROUPS = ("tg_servo", "tg_lead", "tg_reheat")
 

@@ -8,16 +8,16 @@ import pytest
 import scipy.integrate
 import scipy.linalg
 
-from toolbox.controllers import ControlAction, ControllerError, StaticGain
-from toolbox.delay import split_delay
-from toolbox.dynamics import PowerSystemModel
-from toolbox.linear import (
+from toolbox.control.controllers import ControlAction, ControllerError, StaticGain
+from toolbox.model.dynamics import PowerSystemModel
+from toolbox.model.linearize import LinearModel, linearize
+from toolbox.simulation.delay import split_delay
+from toolbox.simulation.linear import (
     DelayError,
     LinearPlant,
     MechanicalNoise,
     simulate_linear,
 )
-from toolbox.linearize import LinearModel, linearize
 
 
 @pytest.fixture(scope="module")
@@ -189,7 +189,7 @@ def test_errors(rel: LinearModel, plant: LinearPlant, ne_model: PowerSystemModel
 
 
 def test_delay_steps_needs_a_multiple() -> None:
-    from toolbox.linear import delay_steps
+    from toolbox.simulation.linear import delay_steps
 
     assert delay_steps(0.8, 0.02) == 40
     with pytest.raises(DelayError, match="delay_s: expected a multiple of the control interval"):

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from tests.conftest import example_pss
-from toolbox.dynamics import PowerSystemModel
-from toolbox.linearize import LinearModel, complex_step_jacobians, linearize
+from toolbox.model.dynamics import PowerSystemModel
+from toolbox.model.linearize import LinearModel, complex_step_jacobians, linearize
 
 # PST svm_mgen on datane.m, no PSS (tests/data/README.md)
 PST_INTERAREA = complex(-0.2445, 3.7476)

@@ -8,8 +8,8 @@ import pytest
 
 from tests.conftest import DATA
 from tests.small_cases import two_bus_case
-from toolbox.case import Case
-from toolbox.loadflow import LoadFlowError, LoadFlowOptions, LoadFlowResult, solve_load_flow
+from toolbox.model.case import Case
+from toolbox.model.loadflow import LoadFlowError, LoadFlowOptions, LoadFlowResult, solve_load_flow
 
 
 def test_reproduces_pst_solution(ne_load_flow: LoadFlowResult) -> None:

@@ -7,9 +7,9 @@ import pytest
 
 from baselines.lqg import lqg_design
 from baselines.lqr import design_plant
-from toolbox.dynamic import lti_spectrum
-from toolbox.dynamics import PowerSystemModel
-from toolbox.linearize import LinearModel, linearize
+from toolbox.control.dynamic import lti_spectrum
+from toolbox.model.dynamics import PowerSystemModel
+from toolbox.model.linearize import LinearModel, linearize
 
 
 @pytest.fixture(scope="module")

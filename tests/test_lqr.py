@@ -18,11 +18,11 @@ from baselines.lqr import (
     p_index_matrix,
     simulate_state_feedback,
 )
-from toolbox.closedloop import evaluate_linear, ringdown_states
-from toolbox.controllers import ControllerError
-from toolbox.dynamics import PowerSystemModel
-from toolbox.linearize import LinearModel, linearize
-from toolbox.metrics import PIndexWeights, p_index
+from toolbox.control.controllers import ControllerError
+from toolbox.model.dynamics import PowerSystemModel
+from toolbox.model.linearize import LinearModel, linearize
+from toolbox.simulation.closedloop import evaluate_linear, ringdown_states
+from toolbox.simulation.metrics import PIndexWeights, p_index
 
 
 @pytest.fixture(scope="module")

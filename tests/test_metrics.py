@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from toolbox.metrics import (
+from toolbox.simulation.metrics import (
     OMEGA_B_RAD_S,
     ClosedLoopMetrics,
     PIndexWeights,

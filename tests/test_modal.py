@@ -11,9 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tests.small_cases import smib_case
-from toolbox.dynamics import PowerSystemModel, build_model
-from toolbox.linearize import LinearModel, linearize
-from toolbox.modal import (
+from toolbox.analysis.modal import (
     FALLBACK_MIN_INERTIA,
     INTERAREA_MIN_INERTIA,
     ModalDecomposition,
@@ -25,6 +23,8 @@ from toolbox.modal import (
     mode_table,
     state_generators,
 )
+from toolbox.model.dynamics import PowerSystemModel, build_model
+from toolbox.model.linearize import LinearModel, linearize
 
 
 def _second_order(zeta: float, wn: float) -> np.ndarray:

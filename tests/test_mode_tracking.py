@@ -1,4 +1,4 @@
-"""toolbox.mode_tracking: MAC and picking a pole by its shape."""
+"""toolbox.analysis.mode_tracking: MAC and picking a pole by its shape."""
 
 from __future__ import annotations
 
@@ -7,13 +7,13 @@ import doctest
 import numpy as np
 import pytest
 
-import toolbox.mode_tracking
-from toolbox.dmd import DmdInputError
-from toolbox.mode_tracking import modal_assurance, track_mode
+import toolbox.analysis.mode_tracking
+from toolbox.analysis.dmd import DmdInputError
+from toolbox.analysis.mode_tracking import modal_assurance, track_mode
 
 
 def test_doctests() -> None:
-    assert doctest.testmod(toolbox.mode_tracking).failed == 0
+    assert doctest.testmod(toolbox.analysis.mode_tracking).failed == 0
 
 
 def test_mac_is_scale_and_phase_free() -> None:

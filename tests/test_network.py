@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from toolbox.case import Case
-from toolbox.network import Branches, admittance_matrix, reduce_to_internal_nodes
+from toolbox.model.case import Case
+from toolbox.model.network import Branches, admittance_matrix, reduce_to_internal_nodes
 
 
 def _one_branch(**kw: float) -> Branches:

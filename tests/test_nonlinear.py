@@ -10,13 +10,14 @@ import pytest
 import scipy.linalg
 
 from tests.conftest import example_pss
-from toolbox.case import Case
-from toolbox.controllers import StaticGain
-from toolbox.delay import DelayError
-from toolbox.dynamics import PowerSystemModel, build_model
-from toolbox.linearize import linearize
-from toolbox.loadflow import LoadFlowResult
-from toolbox.nonlinear import (
+from toolbox.control.controllers import StaticGain
+from toolbox.control.pss import tuned_pss
+from toolbox.model.case import Case
+from toolbox.model.dynamics import PowerSystemModel, build_model
+from toolbox.model.linearize import linearize
+from toolbox.model.loadflow import LoadFlowResult
+from toolbox.simulation.delay import DelayError
+from toolbox.simulation.nonlinear import (
     REFERENCE_GEN,
     DivergenceLimits,
     KernelUnsupportedError,
@@ -26,8 +27,7 @@ from toolbox.nonlinear import (
     rhs_numba,
     simulate_nonlinear,
 )
-from toolbox.pss import tuned_pss
-from toolbox.scenario import (
+from toolbox.simulation.scenario import (
     BusFault,
     ClearFaultFarEnd,
     ClearFaultNearEnd,
@@ -331,7 +331,7 @@ def test_noise_is_reproducible(ne_model: PowerSystemModel) -> None:
 
 def test_a_slow_clearing_loses_synchronism(tuned_model: PowerSystemModel) -> None:
     """The paper's fault cleared 0.1 s later at each end: generator 3 slips at 0.67 s."""
-    from toolbox.scenario import BusFault, ClearFaultFarEnd, ClearFaultNearEnd, Scenario
+    from toolbox.simulation.scenario import BusFault, ClearFaultFarEnd, ClearFaultNearEnd, Scenario
 
     slow = Scenario(
         "slow-clearing",

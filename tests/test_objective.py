@@ -1,4 +1,5 @@
-"""toolbox.objective: the two forms of J(K) (eq. (10a)), the pairing, the analytic gradient."""
+"""toolbox.analysis.objective: the two forms of J(K) (eq. (10a)), the pairing, the analytic
+gradient."""
 
 from __future__ import annotations
 
@@ -7,10 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from toolbox.dynamics import PowerSystemModel
-from toolbox.linearize import linearize
-from toolbox.modal import mode_table
-from toolbox.objective import (
+from toolbox.analysis.modal import mode_table
+from toolbox.analysis.objective import (
     ObjectiveConfig,
     eigenvalue_sensitivity,
     electromechanical_eigenvalues,
@@ -19,6 +18,8 @@ from toolbox.objective import (
     j_of_gain,
     upper_half,
 )
+from toolbox.model.dynamics import PowerSystemModel
+from toolbox.model.linearize import linearize
 
 
 def _diagonal_system() -> tuple[np.ndarray, np.ndarray]:

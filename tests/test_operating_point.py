@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 from tests.conftest import example_pss
-from toolbox.case import Case, load_case, write_case
-from toolbox.closedloop import ringdown_states
-from toolbox.dynamics import build_model
-from toolbox.linearize import linearize
-from toolbox.modal import mode_table
-from toolbox.operating_point import (
+from toolbox.analysis.modal import mode_table
+from toolbox.control.pss import tuned_pss
+from toolbox.model.case import Case, load_case, write_case
+from toolbox.model.dynamics import build_model
+from toolbox.model.linearize import linearize
+from toolbox.model.operating_point import (
     NEW_ENGLAND_N1_FAILURES,
     NEW_ENGLAND_N1_OUTAGES,
     IslandingOutageError,
@@ -30,7 +30,7 @@ from toolbox.operating_point import (
     scale_load,
     solve_operating_point,
 )
-from toolbox.pss import tuned_pss
+from toolbox.simulation.closedloop import ringdown_states
 
 PV = 2
 
@@ -233,7 +233,7 @@ LABELS = ["nominal", "load0p95", "out16-17", "load1p05+out16-17",
 
 @pytest.mark.parametrize("label", LABELS)
 def test_parse_point_inverts_the_label(label: str) -> None:
-    from toolbox.operating_point import parse_point
+    from toolbox.model.operating_point import parse_point
 
     point = parse_point(label)
     assert point.label() == point.name == label
@@ -241,7 +241,7 @@ def test_parse_point_inverts_the_label(label: str) -> None:
 
 @pytest.mark.parametrize("label", ["", "foo", "out16", "load+out1-2", "out1-2+load0p9"])
 def test_parse_point_errors(label: str) -> None:
-    from toolbox.operating_point import OperatingPointError, parse_point
+    from toolbox.model.operating_point import OperatingPointError, parse_point
 
     with pytest.raises(OperatingPointError):
         parse_point(label)

@@ -13,10 +13,10 @@ from baselines.oracle import (
     oracle_gradient,
     oracle_objective,
 )
-from toolbox.controllers import ControllerError
-from toolbox.dynamics import PowerSystemModel
-from toolbox.linearize import linearize
-from toolbox.objective import ObjectiveConfig, electromechanical_eigenvalues
+from toolbox.analysis.objective import ObjectiveConfig, electromechanical_eigenvalues
+from toolbox.control.controllers import ControllerError
+from toolbox.model.dynamics import PowerSystemModel
+from toolbox.model.linearize import linearize
 
 
 @pytest.fixture(scope="module")

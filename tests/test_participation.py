@@ -5,9 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from toolbox.dynamics import PowerSystemModel
-from toolbox.linearize import LinearModel, linearize
-from toolbox.participation import PAPER_GENERATORS, participation_factors, select_generators
+from toolbox.analysis.participation import (
+    PAPER_GENERATORS,
+    participation_factors,
+    select_generators,
+)
+from toolbox.model.dynamics import PowerSystemModel
+from toolbox.model.linearize import LinearModel, linearize
 
 
 def test_participation_of_a_diagonal_matrix() -> None:

@@ -11,16 +11,16 @@ import torch
 from drl.env import EnvConfig, build_system
 from drl.policy import ActorGain, load_policy
 from drl.train import CHECKPOINT_NAME, TrainConfig, train
-from toolbox.closedloop import (
+from toolbox.control.controllers import ControllerError, PolicyGain, SwitchingControl
+from toolbox.model.dynamics import PowerSystemModel
+from toolbox.simulation.closedloop import (
     EvaluationConfig,
     evaluate_linear,
     evaluate_nonlinear,
     full_state,
     ringdown_states,
 )
-from toolbox.controllers import ControllerError, PolicyGain, SwitchingControl
-from toolbox.dynamics import PowerSystemModel
-from toolbox.scenario import Scenario
+from toolbox.simulation.scenario import Scenario
 
 CONFIG = TrainConfig(env=EnvConfig(max_steps=30, dmd_window=10), episodes=2, num_envs=2,
                      learning_starts=16, checkpoint_every=2, hidden=16, seed=3)  # fmt: skip
@@ -185,8 +185,8 @@ def test_the_shipped_scheduler_is_the_scheduler_preset_run_and_beats_h2() -> Non
     from drl.env import DEFAULT_BASE_GAIN
     from drl.policy import SHIPPED_SCHEDULER, HeldPolicyGain, shipped_agent_path
     from drl.train import SCHEDULER_ZETA_FLOOR, load_checkpoint, preset, read_learning_curve
-    from toolbox.closedloop import static_gain_spectrum
-    from toolbox.controllers import StaticGain, load_static_gain
+    from toolbox.control.controllers import StaticGain, load_static_gain
+    from toolbox.simulation.closedloop import static_gain_spectrum
 
     folder = shipped_agent_path(SHIPPED_SCHEDULER)
     state = load_checkpoint(folder)

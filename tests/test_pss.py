@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from toolbox.case import Case, PssData, load_case
-from toolbox.dynamics import build_model
-from toolbox.linearize import LinearModel, linearize
-from toolbox.loadflow import LoadFlowResult
-from toolbox.modal import ZERO_EIGENVALUE, modal_decomposition, mode_table
-from toolbox.pss import PssTuningConfig, tune_pss, tuned_pss
+from toolbox.analysis.modal import ZERO_EIGENVALUE, modal_decomposition, mode_table
+from toolbox.control.pss import PssTuningConfig, tune_pss, tuned_pss
+from toolbox.model.case import Case, PssData, load_case
+from toolbox.model.dynamics import build_model
+from toolbox.model.linearize import LinearModel, linearize
+from toolbox.model.loadflow import LoadFlowResult
 
 #: What the shipped table achieves (iao tune-pss; see the closing note of the modal issue).
 SHIPPED_SCORE = 0.0386
@@ -87,9 +87,9 @@ def test_shipped_pss_rides_through_the_paper_fault(
     ne_case: Case, ne_load_flow: LoadFlowResult
 ) -> None:
     """Large-signal check: the PSS-only system survives the paper's fault (the refined,
-    high-gain designs do not; see toolbox.pss)."""
-    from toolbox.nonlinear import simulate_nonlinear
-    from toolbox.scenario import load_scenario
+    high-gain designs do not; see toolbox.control.pss)."""
+    from toolbox.simulation.nonlinear import simulate_nonlinear
+    from toolbox.simulation.scenario import load_scenario
 
     model = build_model(ne_case, pss=tuned_pss("new-england"), load_flow=ne_load_flow)
     tr = simulate_nonlinear(model, load_scenario("paper-fault"))

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from tests.conftest import example_pss
-from toolbox.case import Case
-from toolbox.dynamics import build_model
-from toolbox.linearize import linearize
-from toolbox.loadflow import LoadFlowResult
-from toolbox.nonlinear import simulate_nonlinear
-from toolbox.scenario import load_scenario
+from toolbox.model.case import Case
+from toolbox.model.dynamics import build_model
+from toolbox.model.linearize import linearize
+from toolbox.model.loadflow import LoadFlowResult
+from toolbox.simulation.nonlinear import simulate_nonlinear
+from toolbox.simulation.scenario import load_scenario
 
 
 def _table(gain: float, tw_s: float):  # type: ignore[no-untyped-def]

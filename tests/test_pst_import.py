@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from studies.cli import main
-from toolbox.case import CaseDataError, GovernorData, load_case
-from toolbox.dynamics import build_model
-from toolbox.linearize import linearize
-from toolbox.pst_import import (
+from toolbox.model.case import CaseDataError, GovernorData, load_case
+from toolbox.model.dynamics import build_model
+from toolbox.model.linearize import linearize
+from toolbox.model.pst_import import (
     DROPPABLE,
     SMPEXC_TF_S,
     PstImportError,
@@ -25,7 +25,7 @@ from toolbox.pst_import import (
     read_pst_text,
     write_case_folder,
 )
-from toolbox.scenario import BusFault, LineTrip, LoadStep, load_scenario
+from toolbox.simulation.scenario import BusFault, LineTrip, LoadStep, load_scenario
 
 PST = Path(__file__).parent / "data" / "pst"
 TABLES = ("bus", "line", "machine", "exciter")

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from baselines.residue_wadc import residue_wadc
-from toolbox.dynamic import lti_spectrum
-from toolbox.dynamics import PowerSystemModel
-from toolbox.linearize import LinearModel, linearize
+from toolbox.control.dynamic import lti_spectrum
+from toolbox.model.dynamics import PowerSystemModel
+from toolbox.model.linearize import LinearModel, linearize
 
 
 @pytest.fixture(scope="module")

@@ -7,8 +7,8 @@ import pytest
 import scipy.linalg
 
 from drl.reward import dmd_eigenvalues, j_value
-from toolbox.dmd import estimate_modes
-from toolbox.objective import JForm, ObjectiveConfig, j_objective
+from toolbox.analysis.dmd import estimate_modes
+from toolbox.analysis.objective import JForm, ObjectiveConfig, j_objective
 
 
 def test_j_value_is_toolbox_objective() -> None:

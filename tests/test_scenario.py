@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from toolbox.case import Case
-from toolbox.dynamics import PowerSystemModel, reduced_network
-from toolbox.loadflow import LoadFlowResult
-from toolbox.network import Branches, admittance_matrix, reduce_to_internal_nodes
-from toolbox.scenario import (
+from toolbox.model.case import Case
+from toolbox.model.dynamics import PowerSystemModel, reduced_network
+from toolbox.model.loadflow import LoadFlowResult
+from toolbox.model.network import Branches, admittance_matrix, reduce_to_internal_nodes
+from toolbox.simulation.scenario import (
     FAULT_MIN_IMPEDANCE_PU,
     OPEN_LINE_REACTANCE_PU,
     BusFault,

@@ -9,8 +9,8 @@ import pytest
 
 from studies.cli import _parser, main
 from studies.scenario_cli import family_config
-from toolbox.fault_family import fault_family
-from toolbox.scenario import load_scenario
+from toolbox.simulation.fault_family import fault_family
+from toolbox.simulation.scenario import load_scenario
 
 
 def test_list(capsys: pytest.CaptureFixture[str]) -> None:

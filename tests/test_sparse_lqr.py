@@ -20,13 +20,13 @@ from baselines.sparse_lqr import (
     stabilizing_gain,
     structured_h2,
 )
-from toolbox.case import Case
-from toolbox.closedloop import static_gain_spectrum
-from toolbox.controllers import ControllerError, StaticGain
-from toolbox.dynamics import PowerSystemModel, build_model
-from toolbox.linearize import linearize
-from toolbox.operating_point import OperatingPoint, derive_case
-from toolbox.pss import tuned_pss
+from toolbox.control.controllers import ControllerError, StaticGain
+from toolbox.control.pss import tuned_pss
+from toolbox.model.case import Case
+from toolbox.model.dynamics import PowerSystemModel, build_model
+from toolbox.model.linearize import linearize
+from toolbox.model.operating_point import OperatingPoint, derive_case
+from toolbox.simulation.closedloop import static_gain_spectrum
 
 #: The centralized PMU optimum on generators 4-7 (H2 cost).
 PMU_CENTRAL = 5450.044

@@ -1,4 +1,4 @@
-"""toolbox.streaming_dmd: the recursive sliding-window DMD equals full-rank exact DMD."""
+"""toolbox.analysis.streaming_dmd: the recursive sliding-window DMD equals full-rank exact DMD."""
 
 from __future__ import annotations
 
@@ -7,13 +7,13 @@ import doctest
 import numpy as np
 import pytest
 
-import toolbox.streaming_dmd
-from toolbox.dmd import DmdInputError
-from toolbox.streaming_dmd import SlidingDmd
+import toolbox.analysis.streaming_dmd
+from toolbox.analysis.dmd import DmdInputError
+from toolbox.analysis.streaming_dmd import SlidingDmd
 
 
 def test_doctests() -> None:
-    assert doctest.testmod(toolbox.streaming_dmd).failed == 0
+    assert doctest.testmod(toolbox.analysis.streaming_dmd).failed == 0
 
 
 @pytest.mark.parametrize("delays", [1, 3])

@@ -19,8 +19,8 @@ from studies.common import (
 )
 from studies.registry import run_study
 from studies.suite import controller_suite, plant
-from toolbox.closedloop import evaluate_linear, ringdown_states
-from toolbox.modal import mode_table
+from toolbox.analysis.modal import mode_table
+from toolbox.simulation.closedloop import evaluate_linear, ringdown_states
 
 FREEZE = comparison.ComparisonConfig.quick().freeze_times_s
 
@@ -79,7 +79,7 @@ def test_files_written(result: StudyResult, out_dir: Path) -> None:
 
 def test_every_controller_in_every_table(result: StudyResult, suite: tuple) -> None:
     names = [e.name for e in suite]
-    assert len(names) == 10 and sum(e.kind == "agent" for e in suite) == 4
+    assert len(names) == 12 and sum(e.kind == "agent" for e in suite) == 6
     wide = result.tables["eigenvalues_wide"]
     cols = list(wide.columns)
     assert cols == ["mode", "kind", "f_hz_open_loop", *_labels(suite, cols)]

@@ -19,7 +19,7 @@ from studies.common import (
 )
 from studies.registry import run_study
 from studies.suite import controller_suite, plant
-from toolbox.closedloop import ringdown_states
+from toolbox.simulation.closedloop import ringdown_states
 
 CONTROLLERS = {"PSS only", "LQR (full state)", "H2 PMU feedback", "sparse H2", "J(K) oracle",
                "H2 WADC channel", "DDPG", "DDPG + SCS", "DDPG scheduler",

@@ -18,8 +18,8 @@ from studies.common import (
 )
 from studies.registry import run_study
 from studies.suite import plant
-from toolbox.closedloop import ringdown_states
-from toolbox.modal import mode_table
+from toolbox.analysis.modal import mode_table
+from toolbox.simulation.closedloop import ringdown_states
 
 QUICK = dmd.DmdAccuracyConfig.quick()
 REWARD = dmd.reward_label(QUICK.rank)

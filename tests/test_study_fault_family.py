@@ -12,7 +12,7 @@ import pytest
 from studies import fault_family as ff
 from studies.common import Executor, StudyContext, StudyError, StudyResult, finite_frame
 from studies.registry import run_study
-from toolbox.fault_family import FaultFamilyConfig
+from toolbox.simulation.fault_family import FaultFamilyConfig
 
 #: The quick study's controllers: the suite without the agents (static gains and the channel).
 STATIC = {"PSS only", "H2 PMU feedback", "sparse H2", "J(K) oracle", "H2 WADC channel"}
@@ -138,8 +138,8 @@ def test_output_limit_rows(tmp_path: Path) -> None:
 def test_no_post_fault_equilibrium_falls_back(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from toolbox import closedloop
-    from toolbox.equilibrium import EquilibriumError
+    from toolbox.model.equilibrium import EquilibriumError
+    from toolbox.simulation import closedloop
 
     def fail(*args: object, **kwargs: object) -> None:
         raise EquilibriumError("network: Newton's method did not find the relative equilibrium")

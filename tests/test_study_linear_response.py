@@ -18,7 +18,7 @@ from studies.common import (
 )
 from studies.registry import run_study
 from studies.suite import SuiteEntry, plant
-from toolbox.closedloop import EvaluationConfig, ringdown_states
+from toolbox.simulation.closedloop import EvaluationConfig, ringdown_states
 
 SUITE = ("PSS only", "LQR (full state)", "H2 PMU feedback", "sparse H2", "J(K) oracle",
          "H2 WADC channel", "DDPG", "DDPG + SCS", "DDPG scheduler",

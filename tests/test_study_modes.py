@@ -17,7 +17,7 @@ from studies.common import (
     finite_frame,
 )
 from studies.registry import run_study
-from toolbox.participation import PAPER_GENERATORS
+from toolbox.analysis.participation import PAPER_GENERATORS
 
 
 @pytest.fixture(scope="module")

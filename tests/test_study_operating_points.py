@@ -54,10 +54,10 @@ def test_frozen_spectrum_sees_through_the_limit_and_the_channel() -> None:
     from drl.policy import HeldPolicyGain, ScheduledChannel
     from studies.operating_points import _frozen_max_real
     from studies.suite import plant
-    from toolbox.channel import load_channel
-    from toolbox.closedloop import ringdown_states
-    from toolbox.controllers import OutputLimit, load_static_gain
-    from toolbox.dynamic import lti_spectrum
+    from toolbox.control.channel import load_channel
+    from toolbox.control.controllers import OutputLimit, load_static_gain
+    from toolbox.control.dynamic import lti_spectrum
+    from toolbox.simulation.closedloop import ringdown_states
 
     lin = plant().lin
     states = ringdown_states(lin, count=2, seed=0)

@@ -19,7 +19,7 @@ from studies.common import (
 )
 from studies.registry import run_study
 from studies.suite import PAPER_SCS_THRESHOLD, plant
-from toolbox.closedloop import ringdown_states
+from toolbox.simulation.closedloop import ringdown_states
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""toolbox.svd_rank: the Gavish–Donoho optimal hard threshold."""
+"""toolbox.analysis.svd_rank: the Gavish–Donoho optimal hard threshold."""
 
 from __future__ import annotations
 
@@ -7,12 +7,12 @@ import doctest
 import numpy as np
 import pytest
 
-import toolbox.svd_rank
-from toolbox.svd_rank import RankSelectionError, optimal_hard_threshold, svht_rank
+import toolbox.analysis.svd_rank
+from toolbox.analysis.svd_rank import RankSelectionError, optimal_hard_threshold, svht_rank
 
 
 def test_doctests() -> None:
-    assert doctest.testmod(toolbox.svd_rank).failed == 0
+    assert doctest.testmod(toolbox.analysis.svd_rank).failed == 0
 
 
 def test_square_constants() -> None:

@@ -1,4 +1,4 @@
-"""toolbox.sysid: ERA and optimized DMD recover the poles of sums of damped sinusoids."""
+"""toolbox.analysis.sysid: ERA and optimized DMD recover the poles of sums of damped sinusoids."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import doctest
 import numpy as np
 import pytest
 
-import toolbox.sysid
-from toolbox.dmd import DmdInputError, estimate_modes, pair_eigenvalues
-from toolbox.sysid import bop_dmd, era, optimized_dmd
+import toolbox.analysis.sysid
+from toolbox.analysis.dmd import DmdInputError, estimate_modes, pair_eigenvalues
+from toolbox.analysis.sysid import bop_dmd, era, optimized_dmd
 
 DT_S = 0.02
 UPPER = np.array([-0.2 + 3.7j, -0.9 + 6.3j, -0.3 + 10.0j])
@@ -28,7 +28,7 @@ Y = damped_sinusoids()
 
 
 def test_doctests() -> None:
-    assert doctest.testmod(toolbox.sysid).failed == 0
+    assert doctest.testmod(toolbox.analysis.sysid).failed == 0
 
 
 @pytest.mark.parametrize("fit", [era, optimized_dmd])

@@ -219,8 +219,8 @@ def test_episode_exploration_runs_and_is_deterministic(tmp_path: Path) -> None:
 def test_scheduler_preset_is_the_documented_design() -> None:
     from drl.env import build_system
     from drl.train import SCHEDULER_ZETA_FLOOR
-    from toolbox.closedloop import static_gain_spectrum
-    from toolbox.controllers import StaticGain
+    from toolbox.control.controllers import StaticGain
+    from toolbox.simulation.closedloop import static_gain_spectrum
 
     cfg = preset("scheduler")
     env = cfg.env

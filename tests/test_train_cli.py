@@ -54,9 +54,7 @@ def test_train_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture
         _parser()[0].parse_args(["train", "--preset", "huge", "--out", str(tmp_path)])
 
 
-def test_finetune_two_faults_and_errors(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_finetune_two_faults_and_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from drl.finetune import NONLINEAR_CURVE_NAME
     from drl.policy import SHIPPED_AGENT, SHIPPED_SCHEDULER
 

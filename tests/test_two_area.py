@@ -7,14 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from toolbox.case import Case, load_case
-from toolbox.dynamics import build_model
-from toolbox.linearize import LinearModel, linearize
-from toolbox.loadflow import LoadFlowResult, solve_load_flow
-from toolbox.modal import mode_table
-from toolbox.nonlinear import simulate_nonlinear
-from toolbox.pst_import import import_pst
-from toolbox.scenario import load_scenario
+from toolbox.analysis.modal import mode_table
+from toolbox.model.case import Case, load_case
+from toolbox.model.dynamics import build_model
+from toolbox.model.linearize import LinearModel, linearize
+from toolbox.model.loadflow import LoadFlowResult, solve_load_flow
+from toolbox.model.pst_import import import_pst
+from toolbox.simulation.nonlinear import simulate_nonlinear
+from toolbox.simulation.scenario import load_scenario
 
 PST = Path(__file__).parent / "data" / "pst"
 CASE_DIR = Path(__file__).resolve().parents[1] / "toolbox" / "cases" / "two_area"

@@ -7,10 +7,10 @@ import pytest
 
 from baselines.lqr import design_plant, h2_problem
 from baselines.wadc_design import channel_h2_problem, design_channel_h2
-from toolbox.channel import WadcChannel
-from toolbox.dynamic import lti_spectrum
-from toolbox.dynamics import PowerSystemModel
-from toolbox.linearize import LinearModel, linearize
+from toolbox.control.channel import WadcChannel
+from toolbox.control.dynamic import lti_spectrum
+from toolbox.model.dynamics import PowerSystemModel
+from toolbox.model.linearize import LinearModel, linearize
 
 
 @pytest.fixture(scope="module")

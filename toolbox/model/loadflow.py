@@ -34,8 +34,8 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from toolbox.case import Case
-from toolbox.network import Branches, admittance_matrix
+from toolbox.model.case import Case
+from toolbox.model.network import Branches, admittance_matrix
 
 __all__ = ["LoadFlowError", "LoadFlowOptions", "LoadFlowResult", "solve_load_flow"]
 
@@ -331,7 +331,7 @@ def solve_load_flow(case: Case, options: LoadFlowOptions | None = None) -> LoadF
 
     Examples
     --------
-    >>> from toolbox.case import load_case
+    >>> from toolbox.model.case import load_case
     >>> lf = solve_load_flow(load_case("new-england"))
     >>> round(float(lf.tap_ratio[-1]), 2)   # line 31-6
     0.9

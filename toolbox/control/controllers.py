@@ -8,7 +8,7 @@ recorded inside them; the simulators record the actions.
 
 The measurement is ``y = [theta_i - theta_ref (i != ref), omega_i - 1 (all i)]``: rotor angles
 relative to the reference generator (rad) and speed deviations (pu), 19 entries for the New
-England case with generator 10 as the reference (``toolbox.linearize.linearize(...,
+England case with generator 10 as the reference (``toolbox.model.linearize.linearize(...,
 relative_angles=True)`` gives exactly this ``C``).
 
 * :class:`StaticGain` — a constant ``K`` (LQR, sparse LQR, the oracle).
@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from toolbox.atomic import atomic_path
-from toolbox.metrics import PIndexWeights, p_index
+from toolbox.simulation.metrics import PIndexWeights, p_index
 
 __all__ = [
     "PAPER_ACTUATED",
@@ -291,8 +291,8 @@ def save_static_gain(
 ) -> Path:
     """Write a static gain to ``path`` (.npz, atomically): ``K``, ``actuated``, ``name``,
     ``measurement_names``, a JSON ``record`` of how it was designed, and, for a wide-area
-    design with a channel, the channel as JSON (``toolbox.channel.WadcChannel.to_record``;
-    read it with ``toolbox.channel.load_channel``; files without it load as before)."""
+    design with a channel, the channel as JSON (``toolbox.control.channel.WadcChannel.to_record``;
+    read it with ``toolbox.control.channel.load_channel``; files without it load as before)."""
     target = Path(path)
     arrays: dict[str, NDArray[Any]] = {
         "K": gain.K,

@@ -1,17 +1,18 @@
 """A family of disturbance scenarios: three-phase faults at each end of a list of lines.
 
 :func:`fault_family` turns a frozen :class:`FaultFamilyConfig` into
-:class:`~toolbox.scenario.Scenario` objects, the same objects :func:`toolbox.scenario.load_scenario`
-reads, so that every simulator and study takes them unchanged:
+:class:`~toolbox.simulation.scenario.Scenario` objects, the same objects
+:func:`toolbox.simulation.scenario.load_scenario` reads, so that every simulator and study takes
+them unchanged:
 
 * **faults** -- for every line of the list and each of its two ends, a three-phase fault
-  (:class:`~toolbox.scenario.BusFault`, PST's 1e-7 pu reactance) at that end at ``fault_s``,
-  cleared after the clearing time ``t_c`` by tripping the line: with ``far_end_lag_s = 0``
-  (default) both breakers open at ``fault_s + t_c`` (one
-  :class:`~toolbox.scenario.ClearFaultFarEnd`, which opens the line and removes the fault);
-  with a lag the faulted end opens at ``fault_s + t_c`` and the far end ``far_end_lag_s``
-  later (:class:`~toolbox.scenario.ClearFaultNearEnd` then ``ClearFaultFarEnd``, as in the
-  paper's fault);
+  (:class:`~toolbox.simulation.scenario.BusFault`, PST's 1e-7 pu reactance) at that end at
+  ``fault_s``, cleared after the clearing time ``t_c`` by tripping the line: with ``far_end_lag_s =
+  0`` (default) both breakers open at ``fault_s + t_c`` (one
+  :class:`~toolbox.simulation.scenario.ClearFaultFarEnd`, which opens the line and removes the
+  fault); with a lag the faulted end opens at ``fault_s + t_c`` and the far end ``far_end_lag_s``
+  later (:class:`~toolbox.simulation.scenario.ClearFaultNearEnd` then ``ClearFaultFarEnd``, as in
+  the paper's fault);
 * **line trips** (``line_trips=True``) -- every line of the list opened at ``fault_s`` without a
   fault;
 * **load steps** (``load_step_buses``) -- a constant-impedance load change ``load_step_pu`` at
@@ -53,8 +54,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from toolbox.atomic import atomic_write_text
-from toolbox.case import Case, load_case
-from toolbox.scenario import (
+from toolbox.model.case import Case, load_case
+from toolbox.simulation.scenario import (
     BusFault,
     ClearFaultFarEnd,
     ClearFaultNearEnd,
@@ -428,11 +429,11 @@ def _toml_value(value: object) -> str:
 
 
 def scenario_toml(scenario: Scenario) -> str:
-    """The scenario as the TOML text :func:`toolbox.scenario.load_scenario` reads back.
+    """The scenario as the TOML text :func:`toolbox.simulation.scenario.load_scenario` reads back.
 
     Examples
     --------
-    >>> from toolbox.scenario import load_scenario
+    >>> from toolbox.simulation.scenario import load_scenario
     >>> print(scenario_toml(load_scenario("paper-fault")).splitlines()[0])
     name = "paper-fault"
     """

@@ -1,11 +1,12 @@
 """Nonlinear time-domain simulation of the closed loop under a disturbance scenario.
 
-``dx/dt = f(x, u_vref, u_pm; network(t))`` (:meth:`toolbox.dynamics.PowerSystemModel.f`) is
+``dx/dt = f(x, u_vref, u_pm; network(t))`` (:meth:`toolbox.model.dynamics.PowerSystemModel.f`) is
 integrated with a fixed step between the network switching times of a
-:class:`~toolbox.scenario.Scenario` (:func:`toolbox.scenario.network_segments`). Every
-``control_interval_s`` the wide-area controller sees the PMU measurement (:func:`pmu_measurement`,
-possibly delayed) and returns ``u_vref``, held over the interval (zero-order hold); the paper's
-mechanical-power noise ``eta`` is drawn once per interval and held too.
+:class:`~toolbox.simulation.scenario.Scenario`
+(:func:`toolbox.simulation.scenario.network_segments`). Every ``control_interval_s`` the wide-area
+controller sees the PMU measurement (:func:`pmu_measurement`, possibly delayed) and returns
+``u_vref``, held over the interval (zero-order hold); the paper's mechanical-power noise ``eta`` is
+drawn once per interval and held too.
 
 Integrators (``method``):
 
@@ -63,11 +64,11 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from toolbox.delay import split_delay
-from toolbox.dynamic import as_controller, reset_controller
-from toolbox.dynamics import PowerSystemModel
-from toolbox.network import ReducedNetwork
-from toolbox.scenario import Scenario, network_configurations, reduce_configuration
+from toolbox.control.dynamic import as_controller, reset_controller
+from toolbox.model.dynamics import PowerSystemModel
+from toolbox.model.network import ReducedNetwork
+from toolbox.simulation.delay import split_delay
+from toolbox.simulation.scenario import Scenario, network_configurations, reduce_configuration
 
 __all__ = [
     "ANGLE_LIMIT_RAD",
@@ -97,7 +98,7 @@ TIME_TOL_S = 1e-9
 ANGLE_LIMIT_RAD = math.pi
 
 #: A control callable: ``(t_s, y) -> u_vref`` (one entry per exciter), or a
-#: :class:`toolbox.controllers.Controller` (its action's ``u_pu`` on its actuated machines).
+#: :class:`toolbox.control.controllers.Controller` (its action's ``u_pu`` on its actuated machines).
 ControlFn = Callable[[float, FloatArray], Any]
 
 
@@ -106,7 +107,7 @@ class SimulationError(ValueError):
 
 
 class NoiseSpec(Protocol):
-    """What ``noise`` must provide (e.g. :class:`toolbox.linear.MechanicalNoise`)."""
+    """What ``noise`` must provide (e.g. :class:`toolbox.simulation.linear.MechanicalNoise`)."""
 
     @property
     def sigma(self) -> float:
@@ -244,8 +245,8 @@ def pmu_measurement(
 
     Examples
     --------
-    >>> from toolbox.case import load_case
-    >>> from toolbox.dynamics import build_model
+    >>> from toolbox.model.case import load_case
+    >>> from toolbox.model.dynamics import build_model
     >>> model = build_model(load_case("new-england"))
     >>> pmu_measurement(model, model.x0).shape
     (19,)
@@ -885,7 +886,8 @@ def _noise_settings(noise: NoiseSpec | tuple[float, int] | None) -> _Noise | Non
 def _control_signal(
     control: ControlFn, t_s: float, y: FloatArray, model: PowerSystemModel
 ) -> FloatArray:
-    """``u_vref`` (one per exciter) from a callable or a :class:`toolbox.controllers.Controller`."""
+    """``u_vref`` (one per exciter) from a callable or a
+    :class:`toolbox.control.controllers.Controller`."""
     out = control(t_s, y)
     if hasattr(out, "u_pu"):  # a ControlAction: its signal is on the actuated machines
         actuated = getattr(control, "actuated", ())
@@ -1165,14 +1167,14 @@ def simulate_nonlinear(
     model : PowerSystemModel
         The nonlinear model (its PSS table included).
     scenario : Scenario
-        The disturbance (:func:`toolbox.scenario.load_scenario`).
+        The disturbance (:func:`toolbox.simulation.scenario.load_scenario`).
     control : callable, optional
         ``control(t_s, y) -> u_vref`` with ``y`` the (delayed) PMU measurement and ``u_vref``
         one entry per exciter (pu, added to the references; zero for exciters it does not
         drive), called at every control instant and held over the interval; or a
-        :class:`toolbox.controllers.Controller` (its action's ``u_pu`` goes to its actuated
+        :class:`toolbox.control.controllers.Controller` (its action's ``u_pu`` goes to its actuated
         machines). Default: no wide-area control. A dynamic controller
-        (:class:`toolbox.dynamic.DynamicController`) is reset here for one run on
+        (:class:`toolbox.control.dynamic.DynamicController`) is reset here for one run on
         ``control_interval_s``; a python-control ``StateSpace`` is taken as ``u = -K(s) y`` on
         the paper's actuated machines.
     control_interval_s : float
@@ -1184,10 +1186,10 @@ def simulate_nonlinear(
         interval (an extra integration cut).
     noise : NoiseSpec or (sigma, seed), optional
         Gaussian ``eta ~ N(0, sigma^2)`` per machine, drawn once per control interval with
-        ``numpy.random.default_rng(seed)`` (as :func:`toolbox.linear.simulate_linear` draws
-        it), held, and added to the mechanical powers (pu, machine base; the paper's ``B_2``
+        ``numpy.random.default_rng(seed)`` (as :func:`toolbox.simulation.linear.simulate_linear`
+        draws it), held, and added to the mechanical powers (pu, machine base; the paper's ``B_2``
         channel, sigma 0.01). Any object with ``sigma`` and ``seed`` will do, e.g.
-        :class:`toolbox.linear.MechanicalNoise` (of kind ``"zoh"``).
+        :class:`toolbox.simulation.linear.MechanicalNoise` (of kind ``"zoh"``).
     method : {"rk4", "pst"}
         Integrator (module docstring).
     step_s : float, optional
@@ -1204,7 +1206,7 @@ def simulate_nonlinear(
     backend : {"numba", "numpy"}
         The compiled kernel (default) or ``model.f`` itself (a cross-check, ~50 times slower).
     pst_compatible : bool
-        Switch the network as PST does (:func:`toolbox.scenario.network_configurations`).
+        Switch the network as PST does (:func:`toolbox.simulation.scenario.network_configurations`).
 
     Returns
     -------
@@ -1226,9 +1228,9 @@ def simulate_nonlinear(
 
     Examples
     --------
-    >>> from toolbox.case import load_case
-    >>> from toolbox.dynamics import build_model
-    >>> from toolbox.scenario import load_scenario
+    >>> from toolbox.model.case import load_case
+    >>> from toolbox.model.dynamics import build_model
+    >>> from toolbox.simulation.scenario import load_scenario
     >>> model = build_model(load_case("new-england"))
     >>> tr = simulate_nonlinear(model, load_scenario("paper-fault"), t_end_s=1.0)
     >>> tr.t_s.shape, tr.y.shape, tr.diverged

@@ -1,6 +1,6 @@
 """Dynamic (stateful) wide-area controllers and the closed-loop spectrum of any LTI controller.
 
-The controllers of :mod:`toolbox.controllers` are pure functions of ``(t, y)``. A washout, a
+The controllers of :mod:`toolbox.control.controllers` are pure functions of ``(t, y)``. A washout, a
 lead-lag, an observer or an LQG controller carries a state; this module adds them to the same
 evaluator without changing the pure ones:
 
@@ -9,8 +9,8 @@ evaluator without changing the pure ones:
   call ``controller(t_s, y)`` per control instant, which returns the action and advances the
   state by one control interval (batched over the leading axes of ``y``). Pure controllers need
   no wrapping: :func:`reset_controller` does nothing for them, and reaches a dynamic controller
-  inside a wrapper (:class:`~toolbox.controllers.OutputLimit`,
-  :class:`~toolbox.controllers.SwitchingControl`) through its ``inner`` attribute.
+  inside a wrapper (:class:`~toolbox.control.controllers.OutputLimit`,
+  :class:`~toolbox.control.controllers.SwitchingControl`) through its ``inner`` attribute.
 * :class:`LtiController` — ``xc' = Ac xc + Bc y``, ``u = -(Cc xc + Dc y)`` (continuous, or
   discrete with its own interval), with the sign of ``u = -K y``: a static gain ``K`` is
   ``Dc = K`` with no state. A continuous controller is discretized exactly by zero-order hold
@@ -20,9 +20,10 @@ evaluator without changing the pure ones:
   ``StateSpace`` (``K(s)`` from ``y`` to ``u``, negative feedback as in ``control.feedback``) is
   accepted by :func:`as_controller` and by the simulators directly.
 * :func:`lti_spectrum` — the closed-loop spectrum of the plant with any LTI controller (a static
-  gain, an :class:`LtiController`, either inside an :class:`~toolbox.controllers.OutputLimit`,
-  which is linear while it does not clip), without delay, with the exact delay (the spectral
-  method of :func:`toolbox.delay.delay_spectrum`) or with Padé blocks. :func:`gain_margin` and
+  gain, an :class:`LtiController`, either inside an
+  :class:`~toolbox.control.controllers.OutputLimit`, which is linear while it does not clip),
+  without delay, with the exact delay (the spectral method of
+  :func:`toolbox.simulation.delay.delay_spectrum`) or with Padé blocks. :func:`gain_margin` and
   :func:`lti_delay_margin` give the robustness margins a field engineer asks for.
 
 Structural zero eigenvalues (the common-mode angle of a model without governors, ``D = 0``: a
@@ -41,7 +42,8 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
-from toolbox.controllers import (
+from toolbox.analysis.modal import damping_ratio, mode_table
+from toolbox.control.controllers import (
     PAPER_ACTUATED,
     ControlAction,
     Controller,
@@ -49,9 +51,8 @@ from toolbox.controllers import (
     OutputLimit,
     StaticGain,
 )
-from toolbox.delay import delay_spectrum, pade_delay, pade_order_for_delay
-from toolbox.linearize import LinearModel
-from toolbox.modal import damping_ratio, mode_table
+from toolbox.model.linearize import LinearModel
+from toolbox.simulation.delay import delay_spectrum, pade_delay, pade_order_for_delay
 
 __all__ = [
     "DynamicController",
@@ -101,8 +102,8 @@ def reset_controller(controller: object, batch_shape: tuple[int, ...], *, dt_s: 
     """Reset ``controller`` (or the dynamic controller inside a wrapper) for a new run.
 
     A pure controller is left alone; a wrapper (any object with an ``inner`` controller, e.g.
-    :class:`~toolbox.controllers.OutputLimit`, :class:`~toolbox.controllers.SwitchingControl`)
-    passes the reset on.
+    :class:`~toolbox.control.controllers.OutputLimit`,
+    :class:`~toolbox.control.controllers.SwitchingControl`) passes the reset on.
     """
     if isinstance(controller, DynamicController):
         controller.reset(tuple(batch_shape), dt_s=dt_s)
@@ -348,9 +349,9 @@ def controller_matrices(
 ) -> tuple[tuple[FloatArray, FloatArray, FloatArray, FloatArray], tuple[int, ...]] | None:
     """Continuous ``(Ac, Bc, Cc, Dc)`` and the actuated machines of an LTI controller.
 
-    A :class:`~toolbox.controllers.StaticGain` has no state (``Dc = K``); an
-    :class:`~toolbox.controllers.OutputLimit` is its inner controller's (linear while it does
-    not clip). Returns None for a controller that is not LTI (a policy, the SCS).
+    A :class:`~toolbox.control.controllers.StaticGain` has no state (``Dc = K``); an
+    :class:`~toolbox.control.controllers.OutputLimit` is its inner controller's (linear while it
+    does not clip). Returns None for a controller that is not LTI (a policy, the SCS).
     """
     if isinstance(controller, OutputLimit):
         return controller_matrices(controller.inner)
@@ -470,7 +471,8 @@ def _pade_loop(a0: FloatArray, b_d: FloatArray, delay_s: float, order: int) -> F
 
     ``B_d = L R`` of rank ``r`` (SVD): the DDE is ``x' = A0 x + L w(t - tau)`` with the ``r``
     signals ``w = R x``, each delayed by the block ``(A_N, B_N, C_N, D_N)`` of
-    :func:`toolbox.delay.pade_delay`: ``x' = A0 x + L (C_q z + D_N R x)``, ``z' = A_q z + B_q R x``.
+    :func:`toolbox.simulation.delay.pade_delay`: ``x' = A0 x + L (C_q z + D_N R x)``, ``z' = A_q z +
+    B_q R x``.
     """
     u_, s, vt = np.linalg.svd(b_d, full_matrices=False)
     r = int(np.sum(s > 1e-12 * max(float(s.max(initial=0.0)), 1e-300)))
@@ -510,10 +512,11 @@ def lti_spectrum(
     delay_s : float
         Communication delay ``tau`` (s).
     method : {"exact", "pade"}
-        With a delay: the rightmost roots of the delay equation (:func:`toolbox.delay.
+        With a delay: the rightmost roots of the delay equation (:func:`toolbox.simulation.delay.
         delay_spectrum`, Newton-refined) or the eigenvalues with a Padé block per channel.
     pade_order : int, optional
-        Padé order (default :func:`toolbox.delay.pade_order_for_delay`, 1 degree up to 2.5 Hz).
+        Padé order (default :func:`toolbox.simulation.delay.pade_order_for_delay`, 1 degree up to
+        2.5 Hz).
     n_rightmost : int, optional
         Roots kept by the exact method (default 30 plus the controller's states: a washout
         puts one real root per channel near ``-1/Tw``, right of the inter-area mode).
@@ -528,7 +531,7 @@ def lti_spectrum(
     -----
     Without delay the closed loop of ``x' = A x + B u``, ``y = C x`` with the controller is
     ``[[A - B Dc C, -B Cc], [Bc C, Ac]]``; a static gain gives ``A - B K C`` (eq. (7)), the
-    matrix of :func:`toolbox.closedloop.static_gain_spectrum`.
+    matrix of :func:`toolbox.simulation.closedloop.static_gain_spectrum`.
     """
     a0, b_d = _loop_matrices(lin, controller, scale)
     if delay_s < 0 or not np.isfinite(delay_s):
@@ -685,7 +688,7 @@ def lti_delay_margin(
     The crossings come from the eigenvalues of the loop's return ratio on a log grid of
     frequencies up to ``omega_max_rad_s`` (:func:`_crossing_delays`, structural zeros left
     out); the smallest candidate is then checked and refined by bisection on the exact delay
-    spectrum (:func:`toolbox.delay.delay_spectrum`), to within ``tol_s``.
+    spectrum (:func:`toolbox.simulation.delay.delay_spectrum`), to within ``tol_s``.
     """
     a0, bd = _loop_matrices(lin, controller, 1.0)
     ar, br, _ = _deflate(a0, bd)

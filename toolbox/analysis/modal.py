@@ -443,7 +443,8 @@ class ModeTable:
 
 
 def mode_table(system: Any, *, decomposition: ModalDecomposition | None = None) -> ModeTable:
-    """Full modal analysis of a :class:`~toolbox.linearize.LinearModel` as a :class:`ModeTable`.
+    """Full modal analysis of a :class:`~toolbox.model.linearize.LinearModel` as a
+    :class:`ModeTable`.
 
     Parameters
     ----------
@@ -458,9 +459,9 @@ def mode_table(system: Any, *, decomposition: ModalDecomposition | None = None) 
 
     Examples
     --------
-    >>> from toolbox.case import load_case
-    >>> from toolbox.dynamics import build_model
-    >>> from toolbox.linearize import linearize
+    >>> from toolbox.model.case import load_case
+    >>> from toolbox.model.dynamics import build_model
+    >>> from toolbox.model.linearize import linearize
     >>> table = mode_table(linearize(build_model(load_case("new-england"))))
     >>> ia = table.interarea()
     >>> round(float(ia["freq_hz"]), 4), round(float(ia["zeta"]), 4)

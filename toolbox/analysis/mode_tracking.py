@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from toolbox.dmd import DmdInputError
+from toolbox.analysis.dmd import DmdInputError
 
 __all__ = ["TrackedMode", "modal_assurance", "track_mode"]
 

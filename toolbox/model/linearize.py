@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from toolbox.atomic import atomic_path
-from toolbox.dynamics import PowerSystemModel
+from toolbox.model.dynamics import PowerSystemModel
 
 __all__ = ["LinearModel", "complex_step_jacobians", "linearize"]
 
@@ -205,8 +205,8 @@ def linearize(
 
     Examples
     --------
-    >>> from toolbox.case import load_case
-    >>> from toolbox.dynamics import build_model
+    >>> from toolbox.model.case import load_case
+    >>> from toolbox.model.dynamics import build_model
     >>> lin = linearize(build_model(load_case("new-england")))
     >>> lin.A.shape, lin.B_vref.shape, lin.B_pm.shape, lin.C.shape
     ((67, 67), (67, 9), (67, 10), (20, 67))

@@ -23,8 +23,8 @@ the exciter error, limited to ``+-v_limit_pu``). The design starts from the mode
    search (Powell) on all gains and stage phases, within the caps, maximises the design score
    from step 3's point. On the New England case it gains little small-signal damping
    (0.0386 -> 0.0400) with gains at the cap, and those designs lose synchronism in the paper's
-   fault (generator 5 against 10 at 0.99 s, measured with :mod:`toolbox.nonlinear`), while the
-   step-3 design rides through it: hence the default.
+   fault (generator 5 against 10 at 0.99 s, measured with :mod:`toolbox.simulation.nonlinear`),
+   while the step-3 design rides through it: hence the default.
 
 The score of a design is the least damping ratio among the closed loop's oscillatory modes up
 to the top of the electromechanical band, the modes classified inter-area excepted (so the local
@@ -52,11 +52,7 @@ import pandas as pd
 import scipy.optimize
 from numpy.typing import NDArray
 
-from toolbox.case import Case, PssData, case_folder, load_case, load_pss_table
-from toolbox.dynamics import build_model
-from toolbox.linearize import LinearModel, linearize
-from toolbox.loadflow import LoadFlowResult, solve_load_flow
-from toolbox.modal import (
+from toolbox.analysis.modal import (
     EM_BAND_HZ,
     REAL_TOL,
     ZERO_EIGENVALUE,
@@ -65,6 +61,10 @@ from toolbox.modal import (
     modal_decomposition,
     mode_table,
 )
+from toolbox.model.case import Case, PssData, case_folder, load_case, load_pss_table
+from toolbox.model.dynamics import build_model
+from toolbox.model.linearize import LinearModel, linearize
+from toolbox.model.loadflow import LoadFlowResult, solve_load_flow
 
 __all__ = ["TUNED_PSS_FILE", "PssTuningConfig", "PssTuningResult", "tune_pss", "tuned_pss"]
 

@@ -17,8 +17,8 @@ A :class:`Scenario` is a named, time-ordered tuple of events and an end time. Th
 
 Events at the same time apply in file order. :func:`network_configurations` turns a scenario
 into the sequence of networks in force between event times, :func:`network_segments` reduces
-each to the machine internal nodes (:func:`toolbox.dynamics.reduced_network`), which is what the
-simulator (:mod:`toolbox.nonlinear`) switches between.
+each to the machine internal nodes (:func:`toolbox.model.dynamics.reduced_network`), which is what
+the simulator (:mod:`toolbox.simulation.nonlinear`) switches between.
 
 **PST compatibility.** PST opens a line by setting its reactance to ``1e7`` pu and keeps its
 charging susceptance (both halves stay connected to the buses), and it places a fault shunt on
@@ -60,11 +60,11 @@ from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from toolbox.case import Case, CaseDataError, load_case
-from toolbox.network import Branches, ReducedNetwork, admittance_matrix
+from toolbox.model.case import Case, CaseDataError, load_case
+from toolbox.model.network import Branches, ReducedNetwork, admittance_matrix
 
 if TYPE_CHECKING:
-    from toolbox.dynamics import PowerSystemModel
+    from toolbox.model.dynamics import PowerSystemModel
 
 __all__ = [
     "FAULT_MIN_IMPEDANCE_PU",
@@ -96,7 +96,7 @@ OPEN_LINE_REACTANCE_PU = 1e7
 #: PST numbers the bus it adds at a fault location ``max(bus numbers) + 10``.
 _PST_NEW_BUS_OFFSET = 10
 
-_SCENARIO_DIR = Path(__file__).parent / "scenarios"
+_SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
 
 
 class ScenarioError(ValueError):
@@ -860,14 +860,14 @@ def reduce_configuration(model: PowerSystemModel, config: NetworkConfiguration) 
     """Kron-reduce a configuration to the machine internal nodes.
 
     Buses added at fault locations (no load, no machine) are eliminated first, exactly, then the
-    case's buses by :func:`toolbox.dynamics.reduced_network` with the model's loads.
+    case's buses by :func:`toolbox.model.dynamics.reduced_network` with the model's loads.
 
     Raises
     ------
     numpy.linalg.LinAlgError
         If the network is singular (an island without a shunt path).
     """
-    from toolbox.dynamics import reduced_network
+    from toolbox.model.dynamics import reduced_network
 
     if not config.changed:
         return model.network
@@ -904,8 +904,8 @@ def network_segments(
 
     Examples
     --------
-    >>> from toolbox.case import load_case
-    >>> from toolbox.dynamics import build_model
+    >>> from toolbox.model.case import load_case
+    >>> from toolbox.model.dynamics import build_model
     >>> model = build_model(load_case("new-england"))
     >>> [(s.t_start_s, s.t_stop_s) for s in network_segments(model, load_scenario("paper-fault"))]
     [(0.0, 0.1), (0.1, 0.2), (0.2, 0.5), (0.5, 10.0)]

@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 if TYPE_CHECKING:
-    from toolbox.case import Case
+    from toolbox.model.case import Case
 
 __all__ = ["Branches", "ReducedNetwork", "admittance_matrix", "reduce_to_internal_nodes"]
 

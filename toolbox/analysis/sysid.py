@@ -1,6 +1,6 @@
 """Identification of the poles of a ringdown: ERA and optimized DMD with bagging (BOP-DMD).
 
-Two estimators that complement the one-step regressions of :mod:`toolbox.dmd`:
+Two estimators that complement the one-step regressions of :mod:`toolbox.analysis.dmd`:
 
 - :func:`era`: the eigensystem realization algorithm (Juang and Pappa 1985) applied to the
   free response ``y_k = C A^k x_0``, which is a sequence of Markov parameters; the poles come
@@ -12,8 +12,8 @@ Two estimators that complement the one-step regressions of :mod:`toolbox.dmd`:
   subsets of the snapshots and gives an uncertainty of each pole. The fit is unbiased under
   measurement noise, where exact DMD is not; it takes a few ms per window.
 
-All return :class:`toolbox.dmd.DmdResult`, poles sorted by descending real part, so that the
-estimators are interchangeable. PyDMD's ``BOPDMD`` (2025.8.1) was measured against this
+All return :class:`toolbox.analysis.dmd.DmdResult`, poles sorted by descending real part, so that
+the estimators are interchangeable. PyDMD's ``BOPDMD`` (2025.8.1) was measured against this
 implementation (see ``benchmarks/README.md``): 1.3 s per 19 x 100 window at rank 4 without
 bagging and 25 s with 20 trials, against a few ms here, with the same poles; it is not used.
 
@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from toolbox.dmd import (
+from toolbox.analysis.dmd import (
     DmdInputError,
     DmdResult,
     _complex,
@@ -56,7 +56,7 @@ from toolbox.dmd import (
     estimate_modes,
     pair_eigenvalues,
 )
-from toolbox.svd_rank import svht_rank
+from toolbox.analysis.svd_rank import svht_rank
 
 __all__ = ["BopDmdResult", "bop_dmd", "era", "optimized_dmd"]
 
@@ -131,7 +131,7 @@ def era(
         Sampling interval (s).
     rank : int or None
         Model order (number of poles). ``None``: the optimal hard threshold of the singular
-        values of the block Hankel matrix (:func:`toolbox.svd_rank.svht_rank`), at least 2.
+        values of the block Hankel matrix (:func:`toolbox.analysis.svd_rank.svht_rank`), at least 2.
     block_rows : int or None
         Block rows ``p`` of the Hankel matrix; ``None``: as the delays of ``"hankel"`` DMD,
         ``max(2, snapshots // (channels + 1))`` (about square), raised to ``channels (p - 1) >=
@@ -409,7 +409,7 @@ def bop_dmd(
     -----
     Every trial fits the same POD basis ``U_r`` on its own subset of times, starting from the
     poles of the full fit; its poles are matched to those of the full fit at minimum total
-    distance (:func:`toolbox.dmd.pair_eigenvalues`) before averaging.
+    distance (:func:`toolbox.analysis.dmd.pair_eigenvalues`) before averaging.
     """
     data = _snapshot_matrix(Y, name="Y")
     dt = _positive_finite(dt_s, name="dt_s")

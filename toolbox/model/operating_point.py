@@ -14,8 +14,8 @@ conditions change. :class:`OperatingPoint` names such a condition relative to a 
   :class:`UnknownLineError`; an outage that would split the network into islands raises
   :class:`IslandingOutageError` naming the buses cut off.
 
-:func:`derive_case` returns the derived :class:`~toolbox.case.Case`, which every stage of the
-pipeline takes like the base case (``toolbox.case.write_case`` writes it as a case folder).
+:func:`derive_case` returns the derived :class:`~toolbox.model.case.Case`, which every stage of the
+pipeline takes like the base case (``toolbox.model.case.write_case`` writes it as a case folder).
 :func:`solve_operating_point` solves its load flow and reports a failure as a result that names
 the point (:class:`PointLoadFlow`) instead of raising; :func:`operating_point_family` builds the
 points of a load range times an outage list, and :data:`NEW_ENGLAND_N1_OUTAGES` lists the N-1
@@ -39,8 +39,8 @@ import scipy.sparse
 import scipy.sparse.csgraph
 from numpy.typing import NDArray
 
-from toolbox.case import Case, CaseDataError, LineData
-from toolbox.loadflow import LoadFlowError, LoadFlowOptions, LoadFlowResult, solve_load_flow
+from toolbox.model.case import Case, CaseDataError, LineData
+from toolbox.model.loadflow import LoadFlowError, LoadFlowOptions, LoadFlowResult, solve_load_flow
 
 __all__ = [
     "NEW_ENGLAND_N1_FAILURES",
@@ -182,7 +182,7 @@ def scale_load(case: Case, scale: float, *, buses: Sequence[int] | None = None) 
 
     Examples
     --------
-    >>> from toolbox.case import load_case
+    >>> from toolbox.model.case import load_case
     >>> case = load_case("new-england")
     >>> heavy = scale_load(case, 1.1)
     >>> round(float(heavy.bus.p_load_pu.sum() / case.bus.p_load_pu.sum()), 6)
@@ -245,7 +245,7 @@ def remove_lines(case: Case, outages: Iterable[str | Sequence[int]]) -> Case:
 
     Examples
     --------
-    >>> from toolbox.case import load_case
+    >>> from toolbox.model.case import load_case
     >>> remove_lines(load_case("new-england"), ["16-17"]).n_line
     45
     """
@@ -416,7 +416,7 @@ def derive_case(case: Case, point: OperatingPoint) -> Case:
 
     Examples
     --------
-    >>> from toolbox.case import load_case
+    >>> from toolbox.model.case import load_case
     >>> point = OperatingPoint(load_scale=1.05, outages=("16-17",))
     >>> derived = derive_case(load_case("new-england"), point)
     >>> derived.name, derived.n_line
@@ -496,8 +496,8 @@ def solve_operating_point(
     Returns
     -------
     PointLoadFlow
-        ``converged`` False and ``error`` set when :func:`toolbox.loadflow.solve_load_flow`
-        raised :class:`~toolbox.loadflow.LoadFlowError`.
+        ``converged`` False and ``error`` set when :func:`toolbox.model.loadflow.solve_load_flow`
+        raised :class:`~toolbox.model.loadflow.LoadFlowError`.
 
     Raises
     ------

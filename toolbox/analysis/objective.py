@@ -14,16 +14,16 @@ component of the project (the oracle, the DDPG reward), penalizes a change of ``
 ``J_intended = alpha sum_i |Re(lambda_i)^2 - Re(lambda_hat_i)^2| + beta sum_i Im(lambda_i)^2``
 
 Which eigenvalues enter (the paper leaves it open): the *electromechanical* modes of the open
-loop (:func:`electromechanical_eigenvalues`: the modes :func:`toolbox.modal.mode_table` classifies
-``inter-area`` or ``local``), one per conjugate pair (``Im >= 0``). The sum over every eigenvalue
-would be dominated by the fast exciter and flux modes (``|Im| ~ 50`` rad/s, ``Im^2 ~ 2500`` against
-``~10-90`` for the swing modes), which a damping controller is not meant to move, and by the real
-modes that contribute nothing to ``Im^2``.
+loop (:func:`electromechanical_eigenvalues`: the modes :func:`toolbox.analysis.modal.mode_table`
+classifies ``inter-area`` or ``local``), one per conjugate pair (``Im >= 0``). The sum over every
+eigenvalue would be dominated by the fast exciter and flux modes (``|Im| ~ 50`` rad/s, ``Im^2 ~
+2500`` against ``~10-90`` for the swing modes), which a damping controller is not meant to move, and
+by the real modes that contribute nothing to ``Im^2``.
 
 Pairing: each reference (open-loop) eigenvalue is matched to a distinct closed-loop eigenvalue of
 the upper half plane at minimum total distance ``sum |lambda - lambda_hat|`` (a linear assignment,
-:func:`toolbox.dmd.pair_eigenvalues`), so that the sum follows each mode as the gain moves it.
-The pairing is piecewise constant in ``K``; :func:`j_gradient` differentiates ``J`` with it held
+:func:`toolbox.analysis.dmd.pair_eigenvalues`), so that the sum follows each mode as the gain moves
+it. The pairing is piecewise constant in ``K``; :func:`j_gradient` differentiates ``J`` with it held
 fixed (``J`` is differentiable wherever the pairing is locally constant, the eigenvalues are
 simple, and for the intended form ``Re(lambda_i)^2 != Re(lambda_hat_i)^2``).
 
@@ -47,8 +47,8 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
-from toolbox.dmd import pair_eigenvalues
-from toolbox.modal import mode_table
+from toolbox.analysis.dmd import pair_eigenvalues
+from toolbox.analysis.modal import mode_table
 
 __all__ = [
     "JForm",
@@ -376,9 +376,9 @@ def electromechanical_eigenvalues(lin: Any) -> ComplexArray:
 
     Examples
     --------
-    >>> from toolbox.case import load_case
-    >>> from toolbox.dynamics import build_model
-    >>> from toolbox.linearize import linearize
+    >>> from toolbox.model.case import load_case
+    >>> from toolbox.model.dynamics import build_model
+    >>> from toolbox.model.linearize import linearize
     >>> em = electromechanical_eigenvalues(linearize(build_model(load_case("new-england"))))
     >>> em.size
     9

@@ -57,7 +57,7 @@ __all__ = [
 IntArray = NDArray[np.int64]
 FloatArray = NDArray[np.float64]
 
-_CASES_DIR = Path(__file__).resolve().parent / "cases"
+_CASES_DIR = Path(__file__).resolve().parents[1] / "cases"
 _CASE_FILE = "case.toml"
 _PSS_FILE = "pss.csv"
 _GOVERNOR_FILE = "governor.csv"
@@ -381,7 +381,7 @@ class GovernorData(_Table):
 
     The speed governor turns the speed error into a power order limited to ``[0, t_max_pu]``, a
     servo lag follows it, then the governor lead-lag and the turbine (high-pressure section and
-    reheater) lead-lag (see :mod:`toolbox.dynamics`)::
+    reheater) lead-lag (see :mod:`toolbox.model.dynamics`)::
 
         order = clip(P_ref + inv_droop_pu (wf_pu - omega), 0, t_max_pu)
         p_m   = order / (1 + s ts_s) * (1 + s t3_s) / (1 + s tc_s) * (1 + s t4_s) / (1 + s t5_s)
@@ -1050,7 +1050,7 @@ def write_case(case: Case, folder: str | os.PathLike[str], *, notes: str | None 
     }
     if notes is not None:
         header["notes"] = notes
-    lines = ["# Written by toolbox.case.write_case."]
+    lines = ["# Written by toolbox.model.case.write_case."]
     for key, value in header.items():
         # A JSON string (ASCII, escaped) is a valid TOML basic string; floats are written exactly.
         lines.append(f"{key} = {json.dumps(value) if isinstance(value, str) else repr(value)}")

@@ -59,7 +59,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
-from toolbox.modal import damping_ratio
+from toolbox.analysis.modal import damping_ratio
 
 __all__ = [
     "split_delay",
@@ -121,7 +121,7 @@ class _ModeProperties:
 
         A stable real root has ``zeta = 1`` (python-control's convention), an unstable real root
         ``zeta = -1``; a root with ``|lambda| <= 1e-4`` counts as zero and has ``zeta = 1``
-        (:func:`toolbox.modal.damping_ratio`).
+        (:func:`toolbox.analysis.modal.damping_ratio`).
         """
         return damping_ratio(self.eigenvalues)
 
@@ -328,7 +328,7 @@ def pade_phase_error_deg(delay_s: float, order: int, *, f_max_hz: float = 2.5) -
         Padé order ``N >= 0`` (``0`` is the constant 1).
     f_max_hz : float, optional
         Upper end of the frequency band ``0 .. f_max_hz`` (Hz), ``> 0``; the default covers the
-        electromechanical band (``toolbox.modal.EM_BAND_HZ``).
+        electromechanical band (``toolbox.analysis.modal.EM_BAND_HZ``).
 
     Returns
     -------

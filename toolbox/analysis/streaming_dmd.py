@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from toolbox.dmd import DmdInputError, _continuous, _optional_count, _positive_finite
+from toolbox.analysis.dmd import DmdInputError, _continuous, _optional_count, _positive_finite
 
 __all__ = ["SlidingDmd"]
 

@@ -47,7 +47,7 @@ Models (PST 3 files in brackets):
   ``r_a + j x'_d``; the network is Kron-reduced to the internal nodes (``red_ybus``), so the
   algebraic equations are solved exactly by one complex matrix product ``I = Y_red psi`` at every
   evaluation. The product is written with the real matrices ``G, B`` so that ``f`` is a real
-  analytic function of ``x`` (complex-step differentiation, :mod:`toolbox.linearize`).
+  analytic function of ``x`` (complex-step differentiation, :mod:`toolbox.model.linearize`).
 
 State layout (the paper's eq. (4), ``x = [theta, omega, x_rem]``): all rotor angles, all speeds,
 then ``e'_q`` and ``e'_d`` of every machine, then each exciter state group (``v_tr``, ``v_as``,
@@ -74,9 +74,9 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from toolbox.case import Case, PssData
-from toolbox.loadflow import LoadFlowOptions, LoadFlowResult, solve_load_flow
-from toolbox.network import ReducedNetwork, admittance_matrix, reduce_to_internal_nodes
+from toolbox.model.case import Case, PssData
+from toolbox.model.loadflow import LoadFlowOptions, LoadFlowResult, solve_load_flow
+from toolbox.model.network import ReducedNetwork, admittance_matrix, reduce_to_internal_nodes
 
 __all__ = [
     "ModelError",
@@ -765,7 +765,7 @@ def build_model(
 
     Examples
     --------
-    >>> from toolbox.case import load_case
+    >>> from toolbox.model.case import load_case
     >>> model = build_model(load_case("new-england"))
     >>> model.n_states
     67

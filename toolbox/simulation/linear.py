@@ -11,9 +11,9 @@ The noise ``eta`` (the paper's white noise on the mechanical powers, ``B_2``) ca
   exponential (Van Loan 1978).
 
 Everything is vectorized over a leading batch of initial states (the training environments
-step many at once). The measurement is ``y = C x`` of a :class:`~toolbox.linearize.LinearModel`
-linearized with ``relative_angles=True`` (angles relative to the reference machine, speed
-deviations).
+step many at once). The measurement is ``y = C x`` of a
+:class:`~toolbox.model.linearize.LinearModel` linearized with ``relative_angles=True`` (angles
+relative to the reference machine, speed deviations).
 
 A communication delay ``tau`` is simulated exactly: the controller at step ``k`` sees
 ``y(t_k - tau)`` — ``y_{k-d}`` when ``tau = d dt``, otherwise the measurement inside the interval,
@@ -33,10 +33,10 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
-from toolbox.controllers import Controller, ControllerError
-from toolbox.delay import DelayError, split_delay
-from toolbox.dynamic import as_controller, reset_controller
-from toolbox.linearize import LinearModel
+from toolbox.control.controllers import Controller, ControllerError
+from toolbox.control.dynamic import as_controller, reset_controller
+from toolbox.model.linearize import LinearModel
+from toolbox.simulation.delay import DelayError, split_delay
 
 __all__ = [
     "DelayError",
@@ -313,9 +313,9 @@ def simulate_linear(
         Initial deviation(s) from the operating point.
     controller : Controller, optional
         The wide-area controller; ``None`` is local control only. A dynamic controller
-        (:class:`toolbox.dynamic.DynamicController`) is reset here for the batch and the
+        (:class:`toolbox.control.dynamic.DynamicController`) is reset here for the batch and the
         interval; a python-control ``StateSpace`` is taken as ``u = -K(s) y`` on the paper's
-        actuated machines (:func:`toolbox.dynamic.as_controller`).
+        actuated machines (:func:`toolbox.control.dynamic.as_controller`).
     t_end_s : float
         Duration (s).
     delay_s : float
@@ -329,9 +329,9 @@ def simulate_linear(
 
     Examples
     --------
-    >>> from toolbox.case import load_case
-    >>> from toolbox.dynamics import build_model
-    >>> from toolbox.linearize import linearize
+    >>> from toolbox.model.case import load_case
+    >>> from toolbox.model.dynamics import build_model
+    >>> from toolbox.model.linearize import linearize
     >>> lin = linearize(build_model(load_case("new-england")), relative_angles=True)
     >>> tr = simulate_linear(LinearPlant.from_model(lin), np.zeros(66), t_end_s=1.0)
     >>> tr.x.shape

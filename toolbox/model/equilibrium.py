@@ -5,8 +5,8 @@ the machines settle at new rotor angles, flux linkages and exciter states, and a
 measured about the pre-fault point (``y = 0``) never returns to zero: P(t) of eq. (23) keeps a
 constant offset and the settling time is ``inf``. :func:`post_disturbance_equilibrium` computes
 the new point, and :class:`MeasurementReference` is the measurement about which the evaluator
-(:func:`toolbox.closedloop.evaluate_nonlinear`, ``EvaluationConfig.reference``) measures P(t),
-the settling time and the SCS's P.
+(:func:`toolbox.simulation.closedloop.evaluate_nonlinear`, ``EvaluationConfig.reference``) measures
+P(t), the settling time and the SCS's P.
 
 **The common mode: free or restored.** The reduced network does not depend on frequency, so
 what fixes the common speed of the machines is only what acts on the speed itself: the
@@ -58,8 +58,8 @@ pre-disturbance point, and, if that fails, from the end of a run of the plant th
 scenario (``fallback_t_end_s``).
 
 The metrics treat the common mode as follows: P(t) removes the mean speed before it squares
-the speeds (:mod:`toolbox.metrics`), so neither the common speed nor its drift enters P, with
-either reference; the angles in P and the inter-area angle of the settling time are relative to
+the speeds (:mod:`toolbox.simulation.metrics`), so neither the common speed nor its drift enters P,
+with either reference; the angles in P and the inter-area angle of the settling time are relative to
 the reference machine, unaffected too; the peak ``|d omega|`` of the tables is the speed
 deviation about the reference's speeds (the common mode included). Those are zero for a free
 common speed, so the peak is then the absolute deviation; with a restored common speed the
@@ -83,12 +83,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from toolbox.controllers import ControlAction, Controller, SwitchingControl
-from toolbox.dynamics import PowerSystemModel
-from toolbox.metrics import PIndexWeights, p_index
-from toolbox.network import ReducedNetwork
-from toolbox.nonlinear import REFERENCE_GEN, pmu_measurement, simulate_nonlinear
-from toolbox.scenario import Scenario, network_configurations, reduce_configuration
+from toolbox.control.controllers import ControlAction, Controller, SwitchingControl
+from toolbox.model.dynamics import PowerSystemModel
+from toolbox.model.network import ReducedNetwork
+from toolbox.simulation.metrics import PIndexWeights, p_index
+from toolbox.simulation.nonlinear import REFERENCE_GEN, pmu_measurement, simulate_nonlinear
+from toolbox.simulation.scenario import Scenario, network_configurations, reduce_configuration
 
 __all__ = [
     "EquilibriumError",
@@ -126,8 +126,9 @@ class PostDisturbanceEquilibrium:
         State (model layout); every speed ``1 + speed_offset_pu`` and the reference machine's
         angle at its pre-disturbance value, so that the measurement's angles are relative.
     y : ndarray, shape (2 n_mac - 1,)
-        Its PMU measurement (:func:`toolbox.nonlinear.pmu_measurement`): the relative-angle
-        shifts from the pre-disturbance point (rad) and the speeds (``speed_offset_pu`` each).
+        Its PMU measurement (:func:`toolbox.simulation.nonlinear.pmu_measurement`): the
+        relative-angle shifts from the pre-disturbance point (rad) and the speeds
+        (``speed_offset_pu`` each).
     acceleration_pu_s : float
         Common acceleration ``a`` of the speeds (pu/s) of a free common speed; 0 without a
         power imbalance, and 0 where the common speed is restored.
@@ -136,7 +137,7 @@ class PostDisturbanceEquilibrium:
     iterations : int
         Newton iterations taken.
     network : str
-        The final network (its events, as :class:`toolbox.scenario.NetworkConfiguration`
+        The final network (its events, as :class:`toolbox.simulation.scenario.NetworkConfiguration`
         describes them).
     t_from_s : float
         Time of the first event of the scenario (s): the reference applies from then on.
@@ -173,8 +174,8 @@ def common_speed_restored(model: PowerSystemModel) -> bool:
 
     Examples
     --------
-    >>> from toolbox.case import load_case
-    >>> from toolbox.dynamics import build_model
+    >>> from toolbox.model.case import load_case
+    >>> from toolbox.model.dynamics import build_model
     >>> common_speed_restored(build_model(load_case("new-england")))
     False
     >>> common_speed_restored(build_model(load_case("new-england-governors")))
@@ -353,8 +354,8 @@ def speed_offset_equilibrium(
 
     Examples
     --------
-    >>> from toolbox.case import load_case
-    >>> from toolbox.dynamics import build_model
+    >>> from toolbox.model.case import load_case
+    >>> from toolbox.model.dynamics import build_model
     >>> model = build_model(load_case("new-england-governors"))
     >>> x, w_c, res, it = speed_offset_equilibrium(model, model.network)
     >>> abs(w_c) < 1e-12, bool(res < 1e-9)
@@ -409,7 +410,7 @@ def post_disturbance_equilibrium(
     scenario : Scenario
         The disturbance; its final network is the one after the last event.
     pst_compatible : bool
-        Switch the network as PST does (:func:`toolbox.scenario.network_configurations`).
+        Switch the network as PST does (:func:`toolbox.simulation.scenario.network_configurations`).
     reference_gen : int
         Angle reference of the measurement.
     fallback_t_end_s : float
@@ -428,9 +429,9 @@ def post_disturbance_equilibrium(
 
     Examples
     --------
-    >>> from toolbox.case import load_case
-    >>> from toolbox.dynamics import build_model
-    >>> from toolbox.scenario import load_scenario
+    >>> from toolbox.model.case import load_case
+    >>> from toolbox.model.dynamics import build_model
+    >>> from toolbox.simulation.scenario import load_scenario
     >>> model = build_model(load_case("new-england"))
     >>> eq = post_disturbance_equilibrium(model, load_scenario("paper-fault"))
     >>> bool(eq.residual < 1e-9), eq.network

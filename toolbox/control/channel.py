@@ -6,10 +6,11 @@ A :class:`WadcChannel` says what a wide-area gain ``K`` sees and how its signal 
        ->  limit +-u_max_pu  ->  u_wac
 
 and :meth:`WadcChannel.controller` builds that chain around a static gain as one
-:class:`~toolbox.dynamic.LtiController` (in an :class:`~toolbox.controllers.OutputLimit` when a
-limit is set), so that the linear and the nonlinear plant run the same controller. The
-measurement ``y`` is the PMU vector of :mod:`toolbox.controllers`: the ``n_mac - 1`` rotor angles
-relative to the reference machine (rad), then the ``n_mac`` speed deviations (pu).
+:class:`~toolbox.control.dynamic.LtiController` (in an
+:class:`~toolbox.control.controllers.OutputLimit` when a limit is set), so that the linear and the
+nonlinear plant run the same controller. The measurement ``y`` is the PMU vector of
+:mod:`toolbox.control.controllers`: the ``n_mac - 1`` rotor angles relative to the reference machine
+(rad), then the ``n_mac`` speed deviations (pu).
 
 Selections (``measurement``):
 
@@ -43,8 +44,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from toolbox.controllers import Controller, OutputLimit, StaticGain, load_static_gain
-from toolbox.dynamic import LtiController
+from toolbox.control.controllers import Controller, OutputLimit, StaticGain, load_static_gain
+from toolbox.control.dynamic import LtiController
 
 __all__ = [
     "MEASUREMENTS",
@@ -102,7 +103,8 @@ class WadcChannel:
         Output limit ``+-u_max_pu`` (pu of exciter reference) per channel; None: none.
     n_mac : int
         Number of machines (``y`` has ``2 n_mac - 1`` entries); the angle reference is the
-        last machine, as in the PMU vector (:func:`toolbox.controllers.measurement_generators`).
+        last machine, as in the PMU vector
+        (:func:`toolbox.control.controllers.measurement_generators`).
     coi_weights : tuple of float
         Inertias ``H_j`` of ``"coi-speeds"`` (empty: equal weights).
     """
@@ -267,8 +269,8 @@ class WadcChannel:
         return LtiController(a, b, c, d, actuated=gain.actuated, name=gain.name)
 
     def controller(self, gain: StaticGain) -> Controller:
-        """:meth:`lti`, inside an :class:`~toolbox.controllers.OutputLimit` when ``u_max_pu``
-        is set."""
+        """:meth:`lti`, inside an :class:`~toolbox.control.controllers.OutputLimit` when
+        ``u_max_pu`` is set."""
         ctl = self.lti(gain)
         return OutputLimit(ctl, self.u_max_pu) if self.u_max_pu is not None else ctl
 
@@ -311,7 +313,7 @@ class WadcChannel:
 
 
 def load_channel(path: str | os.PathLike[str]) -> WadcChannel | None:
-    """The channel saved in a gain file (:func:`toolbox.controllers.save_static_gain` with
+    """The channel saved in a gain file (:func:`toolbox.control.controllers.save_static_gain` with
     ``channel``), or None for a file without one (every file written before channels)."""
     load_static_gain(path)  # the same checks (file exists, K and actuated present)
     with np.load(os.fspath(path), allow_pickle=False) as data:

@@ -18,7 +18,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from toolbox.modal import ModeTable, modal_decomposition, mode_table
+from toolbox.analysis.modal import ModeTable, modal_decomposition, mode_table
 
 __all__ = [
     "PAPER_GENERATORS",
@@ -164,8 +164,8 @@ def select_generators(
     system : LinearModel
         The linear model.
     mode : int, optional
-        Eigenvalue index of the mode (the ``mode`` column of :func:`~toolbox.modal.mode_table`);
-        default the least damped inter-area mode.
+        Eigenvalue index of the mode (the ``mode`` column of
+        :func:`~toolbox.analysis.modal.mode_table`); default the least damped inter-area mode.
     count : int, optional
         Keep this many machines (default 4, the size of the paper's set, when neither ``count``
         nor ``threshold`` is given).
@@ -192,9 +192,9 @@ def select_generators(
 
     Examples
     --------
-    >>> from toolbox.case import load_case
-    >>> from toolbox.dynamics import build_model
-    >>> from toolbox.linearize import linearize
+    >>> from toolbox.model.case import load_case
+    >>> from toolbox.model.dynamics import build_model
+    >>> from toolbox.model.linearize import linearize
     >>> sel = select_generators(linearize(build_model(load_case("new-england"))))
     >>> sel.ranking[0]
     10

@@ -19,8 +19,8 @@ and without any PST code:
 
 :func:`read_pst_file` returns the matrices (:class:`PstFile`); :func:`pst_to_case` converts them
 into a validated :class:`Case` and the switching sequence ``sw_con`` into a
-:class:`~toolbox.scenario.Scenario`; :func:`write_case_folder` writes a case folder that
-:func:`~toolbox.case.load_case` reads back exactly, with the scenario as ``sw_con.toml``.
+:class:`~toolbox.simulation.scenario.Scenario`; :func:`write_case_folder` writes a case folder that
+:func:`~toolbox.model.case.load_case` reads back exactly, with the scenario as ``sw_con.toml``.
 
 **Nothing is dropped silently.** Data the toolbox's models cannot represent is an
 :class:`UnsupportedPstDataError` that lists every offending row: a machine with subtransient data
@@ -36,7 +36,7 @@ user accepts to lose (see :data:`DROPPABLE`); what was dropped is written into t
 ``notes``.
 
 **Turbine-governors** (``tg_con`` type 1, PST ``tg``) become the case's governor table
-(:class:`~toolbox.case.GovernorData`, ``governor.csv``): columns 1-10 one to one (at least 10
+(:class:`~toolbox.model.case.GovernorData`, ``governor.csv``): columns 1-10 one to one (at least 10
 are required, later ones are not read); the case's validation checks the values (a machine of
 the file, one governor each, positive time constants, ...). One difference is written into the
 notes where it matters: for a speed set point ``w_f != 1`` the toolbox takes
@@ -50,7 +50,7 @@ PST quirk is not copied: where ``T_A = 0`` PST feeds the machine the *unlimited*
 ``smpexc`` limits only the stored ``E_fd``), while the toolbox limits ``E_fd`` to the ceiling the
 data give; small-signal results are the same, large-disturbance ones may differ.
 
-Column conventions (PST 3, as :mod:`toolbox.case` documents them): ``bus`` columns 1-15 (a
+Column conventions (PST 3, as :mod:`toolbox.model.case` documents them): ``bus`` columns 1-15 (a
 missing column 13, the base kV, is 0, and missing columns 14-15, the voltage limits, are 0 = "not
 given"; at least 12 columns are required); ``line`` columns 1-10
 (the tap-changer columns 8-10 are 0 when absent); ``mac_con`` columns 1-18 and 20-21 (column 19,
@@ -81,7 +81,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from toolbox.atomic import atomic_path
-from toolbox.case import (
+from toolbox.model.case import (
     BusData,
     Case,
     CaseDataError,
@@ -93,7 +93,7 @@ from toolbox.case import (
     validate_case,
     write_pss_table,
 )
-from toolbox.scenario import (
+from toolbox.simulation.scenario import (
     BusFault,
     ClearFaultFarEnd,
     ClearFaultNearEnd,
@@ -1010,7 +1010,7 @@ def pst_to_case(
         If ``drop`` names an unknown block, a required block (``bus``, ``line``, ``mac_con``) is
         missing or a block has too few columns, or sw_con does not fit the case.
     CaseDataError
-        If the converted tables fail :func:`toolbox.case.validate_case`.
+        If the converted tables fail :func:`toolbox.model.case.validate_case`.
     """
     drop_set = frozenset(drop)
     unknown = sorted(drop_set - set(DROPPABLE))
@@ -1037,7 +1037,10 @@ def pst_to_case(
         title=title if title is not None else (pst.title or f"PST data file {file_name}"),
         source=source
         if source is not None
-        else f"Imported from PST data file {file_name} (sha256 {pst.sha256}) by toolbox.pst_import",
+        else (
+            f"Imported from PST data file {file_name} (sha256 {pst.sha256}) by "
+            "toolbox.model.pst_import"
+        ),
         base_mva=_system_base(pst, "basmva", _DEFAULT_BASE_MVA),
         base_freq_hz=_system_base(pst, "sys_freq", _DEFAULT_FREQ_HZ),
         bus=bus,
@@ -1219,9 +1222,9 @@ def _table_csv(table: object) -> str:
 
 def _scenario_toml(scenario: Scenario) -> str:
     lines = [
-        "# Converted from the PST switching sequence sw_con by toolbox.pst_import (sw_con's step",
-        "# sizes are simulator settings, not part of the scenario). Read by",
-        "# toolbox.scenario.load_scenario(path, case=load_case(folder)).",
+        "# Converted from the PST switching sequence sw_con by toolbox.model.pst_import (sw_con's",
+        "# step sizes are simulator settings, not part of the scenario). Read by",
+        "# toolbox.simulation.scenario.load_scenario(path, case=load_case(folder)).",
         "",
         f"name = {_toml_string(scenario.name)}",
         f"description = {_toml_string(scenario.description)}",
@@ -1249,7 +1252,7 @@ def write_case_folder(imported: PstImport, folder: str | os.PathLike[str]) -> Pa
     Returns
     -------
     Path
-        The folder; :func:`toolbox.case.load_case` of it returns the same tables.
+        The folder; :func:`toolbox.model.case.load_case` of it returns the same tables.
 
     Raises
     ------
@@ -1262,7 +1265,8 @@ def write_case_folder(imported: PstImport, folder: str | os.PathLike[str]) -> Pa
     folder.mkdir(parents=True, exist_ok=True)
     case = imported.case
     header = [
-        "# Imported from a PST data file by toolbox.pst_import; tables as in toolbox.case.",
+        "# Imported from a PST data file by toolbox.model.pst_import; tables as in",
+        "# toolbox.model.case.",
         "",
         f"name = {_toml_string(case.name)}",
         f"title = {_toml_string(case.title)}",

@@ -2,11 +2,12 @@
 
 :func:`evaluate_linear` runs a controller on the linear model (eq. (3)), :func:`evaluate_nonlinear`
 on the nonlinear model (eqs. (1)–(2)) through a switching scenario; both return a
-:class:`ClosedLoopResult` whose :class:`~toolbox.metrics.ClosedLoopMetrics` are computed by
-:func:`trajectory_metrics` from the PMU measurements, the wide-area signal and the gains, so no
+:class:`ClosedLoopResult` whose :class:`~toolbox.simulation.metrics.ClosedLoopMetrics` are computed
+by :func:`trajectory_metrics` from the PMU measurements, the wide-area signal and the gains, so no
 study special-cases a controller. For a static gain or an LTI controller
-(:class:`toolbox.dynamic.LtiController`) the closed-loop spectrum is added, with and without delay
-(:func:`toolbox.dynamic.lti_spectrum`; :func:`static_gain_spectrum` for a static gain).
+(:class:`toolbox.control.dynamic.LtiController`) the closed-loop spectrum is added, with and without
+delay (:func:`toolbox.control.dynamic.lti_spectrum`; :func:`static_gain_spectrum` for a static
+gain).
 
 The paper's linear test (:func:`ringdown_states`) starts the model on its inter-area eigenvector
 with a random amplitude and phase.
@@ -23,18 +24,24 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from toolbox.analysis.modal import mode_table
 from toolbox.atomic import atomic_path, atomic_write_text
-from toolbox.controllers import ControlAction, Controller, StaticGain, measurement_generators
-from toolbox.dynamic import LtiController, as_controller, lti_spectrum
-from toolbox.dynamics import PowerSystemModel
-from toolbox.equilibrium import (
+from toolbox.control.controllers import (
+    ControlAction,
+    Controller,
+    StaticGain,
+    measurement_generators,
+)
+from toolbox.control.dynamic import LtiController, as_controller, lti_spectrum
+from toolbox.model.dynamics import PowerSystemModel
+from toolbox.model.equilibrium import (
     measurement_reference,
     post_disturbance_equilibrium,
     referenced_controller,
 )
-from toolbox.linear import LinearPlant, MechanicalNoise, simulate_linear
-from toolbox.linearize import LinearModel
-from toolbox.metrics import (
+from toolbox.model.linearize import LinearModel
+from toolbox.simulation.linear import LinearPlant, MechanicalNoise, simulate_linear
+from toolbox.simulation.metrics import (
     ClosedLoopMetrics,
     PIndexWeights,
     communication_links,
@@ -42,9 +49,8 @@ from toolbox.metrics import (
     p_index,
     settling_time,
 )
-from toolbox.modal import mode_table
-from toolbox.nonlinear import simulate_nonlinear
-from toolbox.scenario import Scenario
+from toolbox.simulation.nonlinear import simulate_nonlinear
+from toolbox.simulation.scenario import Scenario
 
 __all__ = [
     "ClosedLoopResult",
@@ -83,7 +89,7 @@ class EvaluationConfig:
         Nonlinear plant: the point about which ``P(t)``, the settling time and the SCS's P
         are measured. ``"post-fault"`` (default): from the scenario's first event on, the
         plant's equilibrium on the final network
-        (:func:`toolbox.equilibrium.post_disturbance_equilibrium`), the inter-area angle
+        (:func:`toolbox.model.equilibrium.post_disturbance_equilibrium`), the inter-area angle
         settling towards it; ``"pre-fault"``: the measurement itself (deviations from the
         pre-disturbance point), the settling towards the mean of the last 10 % of the record,
         as before this option existed. Without network events both are the same. The linear
@@ -176,7 +182,7 @@ def trajectory_metrics(
     the on-fraction. Links count the machines behind any nonzero gain column, or, for a
     controller without gains, behind every measurement when the channel was ever on.
     With ``y_reference`` (shape ``(T, m)``: the operating point at each instant,
-    :class:`toolbox.equilibrium.MeasurementReference`) ``P(t)`` is taken of ``y -
+    :class:`toolbox.model.equilibrium.MeasurementReference`) ``P(t)`` is taken of ``y -
     y_reference`` and the inter-area angle settles towards 0 about it; without, of ``y``,
     settling towards its mean over the last 10 % of the record.
     """
@@ -221,7 +227,7 @@ def static_gain_spectrum(
 ) -> tuple[NDArray[np.complex128], float, float]:
     """Closed-loop eigenvalues of ``A - B K C`` (delayed: rightmost, by the spectral method).
 
-    The static case of :func:`toolbox.dynamic.lti_spectrum`, which takes any LTI controller.
+    The static case of :func:`toolbox.control.dynamic.lti_spectrum`, which takes any LTI controller.
 
     Returns
     -------
@@ -343,7 +349,7 @@ def full_state(model: PowerSystemModel, lin: LinearModel, dx_rel: ArrayLike) -> 
     """The nonlinear state ``x0 + dx`` for a deviation of the relative-angle linear model.
 
     The reference machine's angle deviation is 0; every other state maps one to one (the
-    relative-angle model removes only that angle, see :func:`toolbox.linearize.linearize`).
+    relative-angle model removes only that angle, see :func:`toolbox.model.linearize.linearize`).
     """
     if lin.reference_gen is None:
         raise ValueError("lin: expected a LinearModel with relative_angles=True")
@@ -366,7 +372,7 @@ def full_state(model: PowerSystemModel, lin: LinearModel, dx_rel: ArrayLike) -> 
 class _Recording:
     """Wraps a controller for one nonlinear run, keeping every action it takes (local to the
     run, so a pure controller stays a pure function; a dynamic one is reset through
-    ``inner``, :func:`toolbox.dynamic.reset_controller`)."""
+    ``inner``, :func:`toolbox.control.dynamic.reset_controller`)."""
 
     inner: Controller
     actions: list[ControlAction] = field(default_factory=list)
