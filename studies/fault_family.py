@@ -194,10 +194,8 @@ def _controllers(cfg: FaultFamilyStudyConfig, ctx: StudyContext) -> list[tuple[s
     out: list[tuple[str, Any]] = [(e.name, e.controller) for e in suite if e.kind in PMU_KINDS]
     if cfg.output_limit_pu is not None:
         lim = float(cfg.output_limit_pu)
-        kinds = {e.name: e.kind for e in suite}
         out += [(limited_label(name, lim), OutputLimit(c, lim)) for name, c in out
-                if c is not None and kinds[name] != "dynamic"
-                and not isinstance(c, OutputLimit)]  # fmt: skip
+                if c is not None and not isinstance(c, OutputLimit)]  # fmt: skip
     return out
 
 

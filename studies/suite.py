@@ -21,6 +21,11 @@ name                      kind        design
 ``J(K) oracle``           ``static``  :func:`baselines.oracle.oracle_design` (balanced J)
 ``H2 WADC channel``       ``dynamic`` H2 on the channel-augmented plant (:data:`SUITE_CHANNEL`:
                                       speed differences, 3 s washout, 0.1 pu limit, rho 128)
+``LQG``                   ``dynamic`` :func:`baselines.lqg.lqg_design`: the LQR gain of the H2
+                                      weights behind a Kalman observer of the PMU signals
+``residue WADC``          ``dynamic`` :func:`baselines.residue_wadc.residue_wadc`: washout and
+                                      two lead-lag stages on the speed difference omega_9 -
+                                      omega_10, gains from the inter-area residues (zeta 0.15)
 ``DDPG``                  ``agent``   the trained actor, ``K(t) = mu(y(t))``
 ``DDPG + SCS``            ``agent``   the same inside the SCS, eq. (22), threshold ``r_hat``
 ``DDPG scheduler``        ``agent``   the ``scheduler``-preset agent: multipliers of the H2
@@ -53,8 +58,10 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from baselines.lqg import lqg_design
 from baselines.lqr import DesignConfig, H2Problem, design_plant, h2_problem, lqr_design
 from baselines.oracle import oracle_design
+from baselines.residue_wadc import residue_wadc
 from baselines.sparse_lqr import SparseConfig, sparse_lqr, sparse_lqr_path
 from baselines.wadc_design import design_channel_h2
 from toolbox.atomic import atomic_path
@@ -273,6 +280,29 @@ def _design(
     return data
 
 
+#: The residue WADC's remote signal: generator 9's speed against generator 10's, the pair that
+#: swings furthest apart in the inter-area mode; its target damping ratio.
+RESIDUE_SIGNAL_GENS = (9, 10)
+RESIDUE_TARGET_ZETA = 0.15
+
+
+@lru_cache(maxsize=4)
+def _dynamic_designs(case_name: str, actuated: tuple[int, ...]) -> tuple[SuiteEntry, ...]:
+    """The LQG and residue designs (well under a second each: made afresh, not cached)."""
+    lin = plant(case_name).lin
+    lqg = lqg_design(design_plant(lin, config=DesignConfig()), actuated=actuated, name="LQG")
+    n = len(lin.machine_numbers)
+    signal = np.zeros(2 * n - 1)
+    first, ref = (lin.machine_numbers.index(g) for g in RESIDUE_SIGNAL_GENS)
+    signal[n - 1 + first], signal[n - 1 + ref] = 1.0, -1.0
+    residue = residue_wadc(lin, signal, actuated=actuated, target_zeta=RESIDUE_TARGET_ZETA,
+                           name="residue WADC")  # fmt: skip
+    return (
+        SuiteEntry("LQG", "dynamic", lqg.controller, actuated=tuple(actuated)),
+        SuiteEntry("residue WADC", "dynamic", residue.controller, actuated=tuple(actuated)),
+    )
+
+
 def controller_suite(
     *,
     quick: bool = False,
@@ -319,6 +349,7 @@ def controller_suite(
     """
     entries = [SuiteEntry("PSS only", "none", None, actuated=tuple(actuated))]
     entries.extend(_static_designs(case_name, tuple(actuated), quick, float(max_loss_pct)))
+    entries.extend(_dynamic_designs(case_name, tuple(actuated)))
     if include_agent:
         from drl.policy import (
             SHIPPED_FINETUNED,

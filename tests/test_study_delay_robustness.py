@@ -22,7 +22,7 @@ from studies.suite import controller_suite, plant
 from toolbox.simulation.closedloop import ringdown_states
 
 CONTROLLERS = {"PSS only", "LQR (full state)", "H2 PMU feedback", "sparse H2", "J(K) oracle",
-               "H2 WADC channel", "DDPG", "DDPG + SCS", "DDPG scheduler",
+               "H2 WADC channel", "LQG", "residue WADC", "DDPG", "DDPG + SCS", "DDPG scheduler",
                "DDPG scheduler + SCS", "DDPG scheduler, fine-tuned",
                "DDPG robust scheduler"}  # fmt: skip
 STATIC = {"H2 PMU feedback", "sparse H2", "J(K) oracle"}
