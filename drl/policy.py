@@ -41,6 +41,7 @@ __all__ = [
     "SHIPPED_AGENT",
     "SHIPPED_FINETUNED",
     "SHIPPED_ROBUST",
+    "SHIPPED_ROBUST_FINETUNED",
     "SHIPPED_SCHEDULER",
     "ActorGain",
     "HeldPolicyGain",
@@ -63,11 +64,15 @@ SHIPPED_FINETUNED = Path(__file__).parent / "agents" / "scheduler-seed0-nonlinea
 #: The ``robust-scheduler``-preset agent (``iao train --preset robust-scheduler --seed 0``):
 #: trained on a family of operating points behind a shield that checks all of them.
 SHIPPED_ROBUST = Path(__file__).parent / "agents" / "robust-scheduler-seed0"
+#: The robust scheduler after the nonlinear stage (``iao finetune --from
+#: drl/agents/robust-scheduler-seed0``).
+SHIPPED_ROBUST_FINETUNED = Path(__file__).parent / "agents" / "robust-scheduler-seed0-nonlinear"
 
 
 def shipped_agent_path(folder: Path | None = None) -> Path:
     """The folder of a shipped agent (default :data:`SHIPPED_AGENT`, or
-    :data:`SHIPPED_SCHEDULER`, :data:`SHIPPED_FINETUNED`, :data:`SHIPPED_ROBUST`).
+    :data:`SHIPPED_SCHEDULER`, :data:`SHIPPED_FINETUNED`, :data:`SHIPPED_ROBUST`,
+    :data:`SHIPPED_ROBUST_FINETUNED`).
 
     Raises
     ------

@@ -39,6 +39,8 @@ fine-tuned``                          (:mod:`drl.finetune`: the training half of
 ``DDPG robust scheduler`` ``agent``   the ``robust-scheduler`` preset: trained on a family of
                                       operating points behind a shield that checks all of
                                       them, signal limited to 0.05 pu
+``DDPG robust scheduler,  ``agent``   the robust scheduler after the nonlinear stage
+fine-tuned``
 ========================  ==========  =========================================================
 
 Designs are cached per process (:func:`functools.lru_cache`): a report designs each once.
@@ -75,6 +77,7 @@ from toolbox.model.linearize import LinearModel, linearize
 __all__ = [
     "FINETUNED",
     "ROBUST",
+    "ROBUST_FINETUNED",
     "PAPER_SCS_THRESHOLD",
     "SCS_THRESHOLDS",
     "ControllerKind",
@@ -91,6 +94,8 @@ ControllerKind = Literal["none", "state", "static", "dynamic", "agent"]
 FINETUNED = "DDPG scheduler, fine-tuned"
 #: Label of the scheduler trained on a family of operating points.
 ROBUST = "DDPG robust scheduler"
+#: Label of the robust scheduler after the nonlinear stage.
+ROBUST_FINETUNED = "DDPG robust scheduler, fine-tuned"
 #: The paper's SCS threshold r_hat (§IV-B, Fig. 4).
 PAPER_SCS_THRESHOLD = 0.06
 
@@ -315,6 +320,7 @@ def controller_suite(
     scheduler: Path | None = None,
     finetuned: Path | None = None,
     robust: Path | None = None,
+    robust_finetuned: Path | None = None,
 ) -> tuple[SuiteEntry, ...]:
     """Every controller of the comparison (module table), in table order.
 
@@ -342,6 +348,8 @@ def controller_suite(
         ``drl/agents/scheduler-seed0-nonlinear``).
     robust : Path, optional
         The robust scheduler (default: the shipped one, ``drl/agents/robust-scheduler-seed0``).
+    robust_finetuned : Path, optional
+        Its nonlinear stage (default ``drl/agents/robust-scheduler-seed0-nonlinear``).
 
     Returns
     -------
@@ -354,6 +362,7 @@ def controller_suite(
         from drl.policy import (
             SHIPPED_FINETUNED,
             SHIPPED_ROBUST,
+            SHIPPED_ROBUST_FINETUNED,
             SHIPPED_SCHEDULER,
             load_policy,
             shipped_agent_path,
@@ -378,6 +387,11 @@ def controller_suite(
         robust_at = Path(robust) if robust is not None else shipped_agent_path(SHIPPED_ROBUST)
         sturdy = load_policy(robust_at, name=ROBUST)
         entries.append(SuiteEntry(ROBUST, "agent", sturdy, actuated=sturdy.actuated))
+        at = robust_finetuned if robust_finetuned is not None else shipped_agent_path(
+            SHIPPED_ROBUST_FINETUNED)  # fmt: skip
+        tuned_robust = load_policy(Path(at), name=ROBUST_FINETUNED)
+        entries.append(SuiteEntry(ROBUST_FINETUNED, "agent", tuned_robust,
+                                  actuated=tuned_robust.actuated))  # fmt: skip
     return tuple(entries)
 
 
