@@ -16,11 +16,11 @@ The reference episodes are evenly spaced over the run (at most
 :attr:`LearningCurveConfig.reference_episodes` of them, stepped in batches of
 :attr:`LearningCurveConfig.reference_batch` through :func:`studies.common.parallel_map`).
 
-The gain scheduler's two stages (issue 11): the table ``scheduler_stages`` and the figure
-``scheduler_stages.png`` give, per tenth of each run, the mean episode return and the share of
-episodes that ended unstable (stage 1, the linear environment; 0 behind the shield) or lost
-synchronism (stage 2, :mod:`drl.finetune` on the nonlinear plant), and stage 2's mean
-``P_bar`` against PSS only on the same faults.
+The gain schedulers' two stages (issue 11; the scheduler and the robust scheduler): the table
+``scheduler_stages`` and the figure ``scheduler_stages.png`` give, per tenth of each run, the
+mean episode return and the share of episodes that ended unstable (stage 1, the linear
+environment; 0 behind the shield) or lost synchronism (stage 2, :mod:`drl.finetune` on the
+nonlinear plant), and stage 2's mean ``P_bar`` against PSS only on the same faults.
 """
 
 from __future__ import annotations
@@ -327,11 +327,15 @@ def scheduler_stages(stage1: Path, stage2: Path | None, blocks: int = 10) -> pd.
 
 
 def _stages_figure(stages: pd.DataFrame, folder: Path) -> Path:
-    """Both stages: mean return and failed share per tenth of the run."""
+    """Both stages of each agent: mean return and failed share per tenth of the run."""
+    agents = list(dict.fromkeys(stages["agent"]))
     names = list(dict.fromkeys(stages["stage"]))
-    fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 3.6), squeeze=False)
-    for ax, name in zip(axes[0], names, strict=True):
-        part = stages[stages["stage"] == name]
+    size = (4.2 * len(names), 3.2 * len(agents))
+    fig, grid = plt.subplots(len(agents), len(names), figsize=size, squeeze=False)
+    panels = [(grid[i][j], agent, name) for i, agent in enumerate(agents)
+              for j, name in enumerate(names)]  # fmt: skip
+    for ax, agent, name in panels:
+        part = stages[(stages["stage"] == name) & (stages["agent"] == agent)]
         ax.plot(part["first_episode"], part["mean_return"], color=GEN10_COLOUR, marker="o",
                 label="mean return")  # fmt: skip
         ax.set_xlabel("episode")
@@ -341,7 +345,7 @@ def _stages_figure(stages: pd.DataFrame, folder: Path) -> Path:
                  align="edge", color=GEN_COLOUR, alpha=0.3, label="failed share")  # fmt: skip
         twin.set_ylim(0.0, 1.0)
         twin.set_ylabel("share unstable / lost synchronism")
-        ax.set_title(f"stage {name}", fontsize=10)
+        ax.set_title(f"{agent}, stage {name}", fontsize=10)
         ax.grid(alpha=0.3)
     fig.tight_layout()
     return save_figure(fig, folder / "scheduler_stages.png")
@@ -391,9 +395,18 @@ def run(ctx: StudyContext, config: LearningCurveConfig | None = None) -> StudyRe
     })  # fmt: skip
     summary_table, numbers = _summary_table(curve, cfg, reference)
     figure = _figure(curve, reference, numbers, train_config.env, folder)
-    from drl.policy import SHIPPED_FINETUNED, SHIPPED_SCHEDULER
+    from drl.policy import (
+        SHIPPED_FINETUNED,
+        SHIPPED_ROBUST,
+        SHIPPED_ROBUST_FINETUNED,
+        SHIPPED_SCHEDULER,
+    )
 
-    stages = scheduler_stages(SHIPPED_SCHEDULER, SHIPPED_FINETUNED)
+    stages = pd.concat([
+        scheduler_stages(SHIPPED_SCHEDULER, SHIPPED_FINETUNED).assign(agent="scheduler"),
+        scheduler_stages(SHIPPED_ROBUST, SHIPPED_ROBUST_FINETUNED).assign(agent="robust scheduler"),
+    ], ignore_index=True)  # fmt: skip
+    stages = stages[["agent", *[c for c in stages.columns if c != "agent"]]]
     stages_figure = _stages_figure(stages, folder)
     pct = f"{100 * cfg.edge_fraction:g} %"
     first = numbers["first_edge_mean_reward"]
@@ -427,18 +440,18 @@ def run(ctx: StudyContext, config: LearningCurveConfig | None = None) -> StudyRe
     headline: dict[str, Any] = dict(numbers)
     headline["last_beats_first"] = bool(last > first)
     headline["last_beats_pss_only"] = bool(last > pss)
-    for stage, part in stages.groupby("stage", sort=False):
-        key = "scheduler_stage" + str(stage).split(":")[0]
+    for (agent, stage), part in stages.groupby(["agent", "stage"], sort=False):
+        key = str(agent).replace(" ", "_") + "_stage" + str(stage).split(":")[0]
         headline[f"{key}_first_tenth_failed_share"] = float(part["failed_share"].iloc[0])
         headline[f"{key}_last_tenth_failed_share"] = float(part["failed_share"].iloc[-1])
         headline[f"{key}_last_tenth_mean_return"] = float(part["mean_return"].iloc[-1])
     summary += (
-        " The gain scheduler (not the paper's agent; docs/scheduler.md): "
+        " The gain schedulers (not the paper's agent; docs/scheduler.md): "
         + "; ".join(
-            f"stage {stage}, last tenth: mean return {part['mean_return'].iloc[-1]:.1f}, "
+            f"{agent}, stage {stage}, last tenth: mean return {part['mean_return'].iloc[-1]:.1f}, "
             f"{100 * part['failed_share'].iloc[-1]:.0f} % of episodes failed (first tenth "
             f"{100 * part['failed_share'].iloc[0]:.0f} %)"
-            for stage, part in stages.groupby("stage", sort=False)
+            for (agent, stage), part in stages.groupby(["agent", "stage"], sort=False)
         )
         + " (table scheduler_stages)."
     )

@@ -138,7 +138,9 @@ def test_scheduler_stages_of_the_shipped_runs(result: StudyResult) -> None:
     from drl.finetune import NONLINEAR_CURVE_NAME
     from drl.policy import SHIPPED_FINETUNED, SHIPPED_SCHEDULER
 
-    stages = result.tables["scheduler_stages"]
+    every = result.tables["scheduler_stages"]
+    assert list(every["agent"].unique()) == ["scheduler", "robust scheduler"]
+    stages = every[every["agent"] == "scheduler"]
     assert list(stages["stage"].unique()) == ["1: linear", "2: nonlinear"]
     first = read_learning_curve(SHIPPED_SCHEDULER)
     second = pd.read_csv(SHIPPED_FINETUNED / NONLINEAR_CURVE_NAME)
