@@ -58,7 +58,14 @@ from numpy.typing import NDArray
 from drl.ddpg import Actor, DDPGNetworks, ddpg_update, make_networks
 from drl.env import ActionMap, EnvConfig, build_system, shield_action, unstable_penalty
 from drl.replay import PrioritizedReplay
-from drl.train import CHECKPOINT_NAME, CONFIG_NAME, TrainConfig, load_checkpoint
+from drl.train import (
+    CHECKPOINT_FORMAT,
+    CHECKPOINT_NAME,
+    CONFIG_NAME,
+    TrainConfig,
+    load_checkpoint,
+    save_checkpoint,
+)
 from toolbox.atomic import atomic_path, atomic_write_text
 from toolbox.control.channel import load_channel
 from toolbox.control.controllers import ControlAction
@@ -89,7 +96,6 @@ NONLINEAR_CURVE_NAME = "nonlinear_curve.csv"
 #: Columns of :data:`NONLINEAR_CURVE_NAME`.
 CURVE_COLUMNS = ("episode", "scenario", "retry", "decisions", "reward", "rides_through", "p_bar",
                  "p_bar_ratio", "shielded_share", "lost_count")  # fmt: skip
-_FORMAT = 1
 
 
 class FinetuneError(ValueError):
@@ -384,7 +390,7 @@ class _Run:
     def checkpoint(self, out: Path, saved: TrainConfig, cfg: FinetuneConfig) -> None:
         """The stage's checkpoint, in the format :func:`drl.train.load_checkpoint` reads."""
         state = {
-            "format": _FORMAT,
+            "format": CHECKPOINT_FORMAT,
             "config": json.dumps(saved.to_dict()),
             "finetune": json.dumps(cfg.to_dict()),
             "episodes_done": self.episodes_done,
@@ -398,8 +404,7 @@ class _Run:
             "order": [int(i) for i in self.order],
             "retry": list(self.retry),
         }
-        with atomic_path(out / CHECKPOINT_NAME) as tmp:
-            torch.save(state, tmp)
+        save_checkpoint(state, out / CHECKPOINT_NAME)
 
 
 def _previous_run(out: Path, cfg: FinetuneConfig, resume: bool) -> dict[str, Any] | None:

@@ -57,6 +57,7 @@ from drl.vec_env import NewEnglandVecEnv
 from toolbox.atomic import atomic_path, atomic_write_text
 
 __all__ = [
+    "CHECKPOINT_FORMAT",
     "CHECKPOINT_NAME",
     "CONFIG_NAME",
     "CURVE_COLUMNS",
@@ -71,6 +72,7 @@ __all__ = [
     "load_checkpoint",
     "preset",
     "read_learning_curve",
+    "save_checkpoint",
     "train",
 ]
 
@@ -85,7 +87,8 @@ CURVE_COLUMNS = (
 )  # fmt: skip
 #: Window of the running average of the learning curve (the paper's Fig. 5).
 AVERAGE_WINDOW = 20
-_FORMAT = 1
+#: ``format`` of a checkpoint (:func:`load_checkpoint` refuses others).
+CHECKPOINT_FORMAT = 1
 
 
 class TrainConfigError(ValueError):
@@ -422,7 +425,7 @@ def read_learning_curve(path: str | os.PathLike[str]) -> pd.DataFrame:
     return pd.read_csv(p / CURVE_NAME if p.is_dir() else p)
 
 
-def _save_atomic(obj: dict[str, Any], path: Path) -> None:
+def save_checkpoint(obj: dict[str, Any], path: Path) -> None:
     """``torch.save`` to a temporary file beside ``path``, then ``os.replace``: a reader sees the
     old file or the new one, never a partial one."""
     with atomic_path(path) as tmp:
@@ -444,7 +447,7 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     if not file.is_file():
         raise FileNotFoundError(f"path: no checkpoint at {os.fspath(file)!r}")
     state: dict[str, Any] = torch.load(file, map_location="cpu", weights_only=True)
-    if not isinstance(state, dict) or state.get("format") != _FORMAT:
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"path: {os.fspath(file)!r} is not a training checkpoint (format 1)")
     return state
 
@@ -464,7 +467,7 @@ class _Learner:
 
     def checkpoint(self, config: TrainConfig) -> dict[str, Any]:
         return {
-            "format": _FORMAT,
+            "format": CHECKPOINT_FORMAT,
             "config": json.dumps(config.to_dict()),
             "episodes_done": self.episodes_done,
             "env_steps": self.env_steps,
@@ -675,7 +678,7 @@ def train(
             run.episodes_done += n
             _write_rows(out / CURVE_NAME, rows, append=True)
             if run.episodes_done % config.checkpoint_every == 0 or run.episodes_done == last:
-                _save_atomic(run.checkpoint(config), out / CHECKPOINT_NAME)
+                save_checkpoint(run.checkpoint(config), out / CHECKPOINT_NAME)
             if on_round is not None:
                 on_round(RoundReport(run.episodes_done, config.episodes, run.env_steps,
                                      tuple(rows)))  # fmt: skip
