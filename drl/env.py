@@ -808,9 +808,8 @@ class EnvSystem:
         Divisor of ``J`` in the reward (``j_open``, or 1 when not normalized).
     interarea_open_loop : complex
         The open-loop inter-area eigenvalue (``Im > 0``), tracked by the shield.
-    loop : LoopMatrices or None
-        The loop the gain closes (the plant and, on a WADC channel, its washout); None: built
-        from ``plant`` and ``b_act``, ``b_act_d`` (no channel).
+    loop : LoopMatrices
+        The loop the gain closes (the plant and, on a WADC channel, its washout).
     family : tuple of LoopMatrices
         The loops of ``config.points``, in order (empty without a family).
     family_models : tuple of LinearModel
@@ -827,22 +826,10 @@ class EnvSystem:
     reference: ComplexArray
     j_open: float
     j_norm: float
+    loop: LoopMatrices
     interarea_open_loop: complex = 0j
-    loop: LoopMatrices | None = None
     family: tuple[LoopMatrices, ...] = ()
     family_models: tuple[LinearModel, ...] = ()
-
-    def __post_init__(self) -> None:
-        if self.loop is None:
-            loop = LoopMatrices(self.lin.A, self.b_act, self.lin.C, self.plant.c,
-                                self.plant.a_d, self.b_act_d, self.plant.b_pm_d)  # fmt: skip
-            object.__setattr__(self, "loop", loop)
-
-    @property
-    def closed(self) -> LoopMatrices:
-        """:attr:`loop` (always set after construction)."""
-        assert self.loop is not None
-        return self.loop
 
     @property
     def n_mac(self) -> int:
@@ -863,12 +850,12 @@ class EnvSystem:
         (the deployed controller's reset)."""
         lin = self.family_models[self.episode_point(episode_seed)] if self.family else self.lin
         x0 = ringdown_states(lin, count=1, seed=int(episode_seed))[0]
-        return np.concatenate([x0, np.zeros(self.closed.n_states - x0.size)])
+        return np.concatenate([x0, np.zeros(self.loop.n_states - x0.size)])
 
     def loops_of(self, points: IntArray) -> list[LoopMatrices]:
         """The loop of each episode's point (the case's own without a family)."""
         if not self.family:
-            return [self.closed] * len(points)
+            return [self.loop] * len(points)
         return [self.family[int(i)] for i in points]
 
     def j(self, closed: ArrayLike) -> float:
@@ -1034,7 +1021,7 @@ def initial_batch(
     """The state and first observation of episodes starting at ``x0`` (shape ``(N, n)``) on the
     operating points ``points`` (indices into ``EnvConfig.points``; default 0)."""
     x = np.array(x0, dtype=np.float64, ndmin=2)
-    n = system.closed.n_states
+    n = system.loop.n_states
     if x.ndim != 2 or x.shape[1] != n:
         raise ValueError(f"x0: expected shape (N, {n}), got {np.shape(x0)}")
     count = x.shape[0]
@@ -1070,7 +1057,7 @@ def _exact_spectrum(
     idx = np.flatnonzero(live)
     if idx.size:
         if points is None:
-            loop = system.closed
+            loop = system.loop
             a_cl = loop.a[None] - loop.b[None] @ K[idx] @ loop.c_gain[None]
         else:
             loops = system.loops_of(points[idx])
@@ -1218,7 +1205,7 @@ class _Stepper:
     operating point's (stacked) with a family."""
 
     def __init__(self, system: EnvSystem, points: IntArray) -> None:
-        self.loop = system.closed
+        self.loop = system.loop
         self.batched = bool(system.family)
         if self.batched:
             loops = system.loops_of(points)

@@ -59,7 +59,7 @@ def test_channel_env_at_the_base_is_the_channel_controller(lin: LinearModel) -> 
     (washout, limit and all): the same P at every interval."""
     p_env, x0 = _env_p_sum(CHANNEL_ENV, 3, np.zeros(4))
     system = build_system(CHANNEL_ENV)
-    assert system.closed.n_states == lin.A.shape[0] + 9 and system.closed.u_max_pu == 0.1
+    assert system.loop.n_states == lin.A.shape[0] + 9 and system.loop.u_max_pu == 0.1
     assert np.all(x0[lin.A.shape[0] :] == 0.0)
     res = evaluate_linear(lin, x0[: lin.A.shape[0]], load_wadc_controller(CHANNEL_GAIN),
                           config=EvaluationConfig())  # fmt: skip
@@ -71,7 +71,7 @@ def test_channel_env_spectrum_is_the_channel_loop(lin: LinearModel) -> None:
     gain = load_static_gain(CHANNEL_GAIN)
     channel = load_channel(CHANNEL_GAIN)
     assert channel is not None
-    loop = system.closed
+    loop = system.loop
     for factor in (1.0, 3.0):
         lam = np.linalg.eigvals(loop.a - loop.b @ (factor * gain.K) @ loop.c_gain)
         want = lti_spectrum(lin, channel.lti(replace(gain, K=factor * gain.K))).max_real
